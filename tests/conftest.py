@@ -1,0 +1,26 @@
+"""Shared fixtures: the paper's experiment-1 data directory."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+
+def _exp1_path() -> Path:
+    env = os.environ.get("SAGURI_DATA")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mhdp-exp1"
+
+
+@pytest.fixture(scope="session")
+def exp1_dir() -> Path:
+    path = _exp1_path()
+    if not (path / "training").is_dir():
+        reason = f"experiment-1 data not found at {path} (set SAGURI_DATA to its directory)"
+        if os.environ.get("CI") == "true":
+            pytest.fail(reason)
+        pytest.skip(reason)
+    return path
