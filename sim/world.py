@@ -1,0 +1,65 @@
+"""The interface every world shares: "perform action a on object o -> raw observation".
+
+A world (the MuJoCo scene, a recorded dataset, a synthetic generator) exposes its object ids
+per split, its actions, the modality each action reveals and each action's duration in
+simulated seconds (the cost a planner charges). `perform` never keeps hidden state between
+calls: all randomness comes from the generator passed in, so the same generator state gives
+the same observation.
+
+Modalities of the paper's data: "v" vision (look), "h" haptic (grasp), "ah" sound while
+hitting (hit), "as" sound while shaking (shake).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+#: The paper's actions and the modality (file suffix) each one reveals.
+PAPER_ACTION_MODALITY: dict[str, str] = {"look": "v", "grasp": "h", "hit": "ah", "shake": "as"}
+#: Default action durations in simulated seconds (the planner's action cost).
+DEFAULT_DURATIONS: dict[str, float] = {"look": 2.0, "grasp": 3.0, "hit": 1.5, "shake": 4.0}
+
+
+class WorldError(ValueError):
+    """An unknown object, action or split was asked of a world."""
+
+
+@dataclass
+class RawObservation:
+    """What one action on one object returned.
+
+    `data` holds the sensor arrays (see the world's module docstring for their shapes and
+    units); dataset and synthetic worlds return `{"counts": (V,) int64}`.
+    """
+
+    object_id: str
+    action: str
+    modality: str
+    duration_s: float
+    data: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@runtime_checkable
+class World(Protocol):
+    name: str
+    actions: tuple[str, ...]
+    action_modality: dict[str, str]
+    action_duration: dict[str, float]
+
+    def object_ids(self, split: str) -> list[str]: ...
+
+    def perform(self, object_id: str, action: str,
+                rng: np.random.Generator) -> RawObservation: ...
+
+
+def check_action(world: World, action: str) -> str:
+    """Return the modality of `action`, or raise WorldError naming it."""
+    try:
+        return world.action_modality[action]
+    except KeyError:
+        raise WorldError(
+            f"unknown action {action!r} for world {world.name!r}; "
+            f"known: {', '.join(world.actions)}") from None
