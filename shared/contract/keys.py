@@ -1,0 +1,187 @@
+"""Every key expression of the bus, and the QoS each key is published with.
+
+Layout: ``saguri/@v1/<robot>/<kind>[/<detail>...]``. ``@v1`` is a verbatim chunk: wildcards
+never cross it, so a breaking change of the contract moves to ``@v2`` and old processes never
+misread new messages. Every chunk we build is lowercase snake_case.
+
+``KEYS`` is the single table of keys: the bus takes each key's QoS from it, and the README's key
+table is rendered from it (``render_key_table``) and checked by a test.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from shared.contract.errors import ContractError
+
+PREFIX = "saguri"
+VERSION = "@v1"
+ROOT = f"{PREFIX}/{VERSION}"
+ALL = f"{ROOT}/**"  # every key of every robot (the recorder's subscription)
+
+_CHUNK = re.compile(r"^[a-z0-9_]+$")
+
+
+class KeyExprError(ContractError):
+    """A key chunk or a key expression does not follow the contract."""
+
+    def __init__(self, message: str, field: str = ""):
+        super().__init__(field, message)
+
+
+def chunk(value: str, what: str) -> str:
+    """Validate one key chunk (robot, action, modality, service, instance): snake_case."""
+    if not isinstance(value, str) or not _CHUNK.match(value):
+        raise KeyExprError(f"{what} {value!r} is not a lowercase snake_case key chunk", what)
+    return value
+
+
+def _key(robot: str, *chunks: str) -> str:
+    robot = robot if robot == "*" else chunk(robot, "robot")
+    return "/".join((ROOT, robot, *chunks))
+
+
+def _detail(value: str, what: str) -> str:
+    return value if value in ("*", "**") else chunk(value, what)
+
+
+def raw(robot: str, action: str) -> str:
+    return _key(robot, "raw", _detail(action, "action"))
+
+
+def features(robot: str, modality: str) -> str:
+    return _key(robot, "features", _detail(modality, "modality"))
+
+
+def belief(robot: str) -> str:
+    return _key(robot, "belief")
+
+
+def decision(robot: str) -> str:
+    return _key(robot, "decision")
+
+
+def episode(robot: str) -> str:
+    return _key(robot, "episode")
+
+
+def status(robot: str, service: str) -> str:
+    return _key(robot, "status", _detail(service, "service"))
+
+
+def plan(robot: str) -> str:
+    return _key(robot, "plan")
+
+
+def posterior(robot: str) -> str:
+    return _key(robot, "posterior")
+
+
+def model(robot: str) -> str:
+    return _key(robot, "model")
+
+
+def alive(robot: str, service: str, instance: str = "*") -> str:
+    return _key(robot, "alive", _detail(service, "service"), _detail(instance, "instance"))
+
+
+def robot_all(robot: str) -> str:
+    return _key(robot, "**")
+
+
+@dataclass(frozen=True)
+class KeySpec:
+    """One kind of key: its pattern, message(s), who talks to whom, and its QoS.
+
+    ``congestion`` is "block" (the publisher waits when a queue is full; nothing is lost) or
+    "drop" (may be lost under load). ``priority`` names a zenoh Priority; ``express`` sends
+    without batching (lower latency for small loop messages).
+    """
+
+    kind: str
+    pattern: str
+    message: str
+    interaction: str  # "pub/sub", "query", "liveliness"
+    direction: str
+    congestion: str = "block"
+    priority: str = "data"
+    express: bool = False
+    reply: str = ""
+    note: str = ""
+
+
+_P = "saguri/@v1/<robot>"
+KEYS: tuple[KeySpec, ...] = (
+    KeySpec("raw", f"{_P}/raw/<action>", "RawSensing", "pub/sub",
+            "sim driver -> features, recorder, viewer", priority="data"),
+    KeySpec("features", f"{_P}/features/<modality>", "Features", "pub/sub",
+            "features -> inference, recorder, viewer", priority="data_high", express=True),
+    KeySpec("belief", f"{_P}/belief", "BeliefMsg", "pub/sub",
+            "inference -> planner, recorder, viewer", priority="interactive_high", express=True),
+    KeySpec("decision", f"{_P}/decision", "Decision", "pub/sub",
+            "planner -> sim driver, recorder, viewer", priority="interactive_high",
+            express=True),
+    KeySpec("episode", f"{_P}/episode", "EpisodeEvent", "pub/sub",
+            "sim driver -> all services, recorder, viewer", priority="interactive_high",
+            express=True),
+    KeySpec("status", f"{_P}/status/<service>", "Status", "pub/sub",
+            "every service -> launcher, recorder, viewer", congestion="drop",
+            priority="background",
+            note="periodic heartbeat; superseded by the next, must never stall a service"),
+    KeySpec("plan", f"{_P}/plan", "PlanQuery", "query", "any client -> planner",
+            priority="interactive_high", reply="PlanReply"),
+    KeySpec("posterior", f"{_P}/posterior", "PosteriorQuery", "query",
+            "any client -> inference", priority="interactive_high", reply="PosteriorReply"),
+    KeySpec("model", f"{_P}/model", "ModelQuery", "query", "planner, any client -> inference",
+            priority="data", reply="ModelReply"),
+    KeySpec("alive", f"{_P}/alive/<service>/<instance>", "-", "liveliness",
+            "every service -> launcher, any client", congestion="-", priority="-",
+            note="declared when the service is ready; vanishes when it exits"),
+)
+BY_KIND = {spec.kind: spec for spec in KEYS}
+
+
+@dataclass(frozen=True)
+class ParsedKey:
+    robot: str
+    kind: str
+    detail: tuple[str, ...]
+
+    @property
+    def spec(self) -> KeySpec:
+        return BY_KIND[self.kind]
+
+
+def parse(key: str) -> ParsedKey:
+    """Split a concrete key into robot, kind and detail chunks; reject anything off-contract."""
+    parts = str(key).split("/")
+    if len(parts) < 4 or parts[0] != PREFIX or parts[1] != VERSION:
+        raise KeyExprError(f"key {key!r} is not under {ROOT}/")
+    robot, kind, detail = parts[2], parts[3], tuple(parts[4:])
+    chunk(robot, "robot")
+    if kind not in BY_KIND:
+        raise KeyExprError(f"key {key!r} has unknown kind {kind!r}")
+    want = BY_KIND[kind].pattern.count("/") - _P.count("/") - 1
+    if len(detail) != want:
+        raise KeyExprError(f"key {key!r}: kind {kind!r} takes {want} detail chunk(s)")
+    for d in detail:
+        chunk(d, "detail")
+    return ParsedKey(robot, kind, detail)
+
+
+def render_key_table() -> str:
+    """The README's key table (markdown), generated from ``KEYS``."""
+    rows = ["| key | message | interaction | direction | QoS |", "|---|---|---|---|---|"]
+    for s in KEYS:
+        msg = f"`{s.message}` -> `{s.reply}`" if s.reply else (
+            f"`{s.message}`" if s.message != "-" else "(token, no payload)")
+        if s.interaction == "liveliness":
+            qos = "liveliness token"
+        else:
+            qos = f"{s.congestion.upper()}, priority {s.priority}" + (", express" if s.express
+                                                                     else "")
+        if s.note:
+            qos += f" ({s.note})"
+        rows.append(f"| `{s.pattern}` | {msg} | {s.interaction} | {s.direction} | {qos} |")
+    return "\n".join(rows) + "\n"

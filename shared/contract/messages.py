@@ -1,0 +1,294 @@
+"""The typed messages of the bus (schema v1). One key kind -> one message type (``keys.KEYS``).
+
+Every message is a msgpack map with a ``type`` tag (e.g. ``"belief"``) and a ``header``. Arrays
+are maps ``{dtype, shape, data}`` (see ``codec``). Fields are never retyped; a new field gets a
+default so older messages still decode. ``__post_init__`` validates values on construction and
+on decoding, raising ``ContractError`` naming the field.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import ClassVar, Literal
+
+import msgspec
+import numpy as np
+
+from shared.contract import validate as v
+from shared.contract.errors import ContractError
+from shared.contract.keys import chunk
+
+SCHEMA_VERSION = 1
+
+
+class Header(msgspec.Struct, kw_only=True):
+    schema: int  # contract revision within @v1 (new fields with defaults bump it)
+    robot: str
+    episode: int  # episode number (0 before the first episode)
+    step: int  # step within the episode (logical time)
+    seq: int  # per-publisher sequence number on this key (gaps = losses)
+    stamp_ns: int  # wall-clock send time, ns since the epoch (never used for decisions)
+    source: str  # "<service>/<instance>"
+
+    def __post_init__(self):
+        if isinstance(self.schema, bool) or not isinstance(self.schema, int) or self.schema < 1:
+            raise ContractError("schema", f"must be an integer >= 1, got {self.schema!r}")
+        chunk(self.robot, "robot")
+        for f in ("episode", "step", "seq", "stamp_ns"):
+            v.non_negative_int(f, getattr(self, f))
+        v.name("source", self.source)
+
+
+def header(robot: str, source: str, episode: int = 0, step: int = 0, seq: int = 0) -> Header:
+    """A header stamped now (the bus restamps ``seq`` and ``stamp_ns`` when publishing)."""
+    return Header(schema=SCHEMA_VERSION, robot=robot, episode=episode, step=step, seq=seq,
+                  stamp_ns=time.time_ns(), source=source)
+
+
+class Message(msgspec.Struct, kw_only=True, tag_field="type"):
+    header: Header
+    # Field paths holding action / modality names, checked against a world/model by codec.
+    ACTION_FIELDS: ClassVar[tuple[str, ...]] = ()
+    MODALITY_FIELDS: ClassVar[tuple[str, ...]] = ()
+
+
+class Gain(msgspec.Struct, array_like=True):
+    """An estimate with its Monte Carlo standard error; on the wire ``[value, stderr]``."""
+
+    value: float
+    stderr: float
+
+    def __post_init__(self):
+        v.number("value", self.value)
+        v.number("stderr", self.stderr, minimum=0.0)
+
+
+class ErrorInfo(msgspec.Struct, kw_only=True):
+    code: str  # bad_request | unknown_name | too_large | model_mismatch | unavailable | internal
+    field: str = ""
+    message: str
+
+
+def _gains(field: str, gains) -> None:
+    for key, g in gains.items():
+        v.name(f"{field}.<key>", key)
+        if not isinstance(g, Gain):
+            raise ContractError(f"{field}.{key}", "expected [value, stderr]")
+
+
+def _bags(field: str, bags) -> dict[str, np.ndarray]:
+    return {m: v.counts(f"{field}.{m}", c) for m, c in bags.items()}
+
+
+class EpisodeEvent(Message, tag="episode_event"):
+    event: Literal["start", "end"]
+    object_id: str
+    seed: int
+    world: str
+    label: int | None = None  # reference category of the object, scoring only
+    reason: str = ""  # why an episode ended: "stop", "budget", "exhausted", ...
+    action_modality: dict[str, str] = {}  # the world's actions -> modality they sense
+    action_duration: dict[str, float] = {}  # seconds each action takes
+
+    def __post_init__(self):
+        v.name("object_id", self.object_id)
+        v.name("world", self.world)
+        for a, d in self.action_duration.items():
+            v.number(f"action_duration.{a}", d, minimum=0.0)
+
+
+class RawSensing(Message, tag="raw_sensing"):
+    object_id: str
+    action: str
+    modality: str
+    duration_s: float
+    data: dict[str, np.ndarray]  # sensor streams, e.g. {"counts"}, {"image"}, {"audio"}
+    ACTION_FIELDS = ("action",)
+    MODALITY_FIELDS = ("modality",)
+
+    def __post_init__(self):
+        v.name("action", self.action)
+        v.name("modality", self.modality)
+        v.number("duration_s", self.duration_s, minimum=0.0)
+        for k, a in self.data.items():
+            v.array(f"data.{k}", a)
+
+
+class Features(Message, tag="features"):
+    object_id: str
+    action: str
+    modality: str
+    counts: np.ndarray  # (V_m,) int64 bag of features
+    ACTION_FIELDS = ("action",)
+    MODALITY_FIELDS = ("modality",)
+
+    def __post_init__(self):
+        v.name("modality", self.modality)
+        self.counts = v.counts("counts", self.counts)
+
+
+class BeliefState(msgspec.Struct, kw_only=True):
+    """What a planner needs of a belief (mirrors ``shared.model.params.Belief``)."""
+
+    observed: list[str]
+    posterior: np.ndarray  # (C+1,) P(category | observations), sums to 1
+    particles: np.ndarray  # (K, C+1) predictive category mixtures, rows sum to 1
+    MODALITY_FIELDS: ClassVar[tuple[str, ...]] = ("observed",)
+
+    def __post_init__(self):
+        self.posterior = v.probabilities("posterior", self.posterior, 1)
+        self.particles = v.probabilities("particles", self.particles, 2)
+        if self.particles.shape[0] == 0:
+            raise ContractError("particles", "needs at least one particle")
+        if self.particles.shape[1] != self.posterior.shape[0]:
+            raise ContractError("particles", f"has {self.particles.shape[1]} columns, "
+                                f"posterior has {self.posterior.shape[0]} categories")
+        if len(set(self.observed)) != len(self.observed):
+            raise ContractError("observed", "lists a modality twice")
+
+    @classmethod
+    def from_belief(cls, belief) -> BeliefState:
+        return cls(observed=list(belief.observed), posterior=belief.posterior,
+                   particles=belief.particles)
+
+    def to_belief(self):
+        from shared.model.params import Belief
+
+        return Belief(posterior=self.posterior, particles=self.particles,
+                      observed=tuple(self.observed))
+
+
+class BeliefMsg(Message, tag="belief"):
+    belief: BeliefState
+    model_id: str
+    object_id: str = ""
+    MODALITY_FIELDS = ("belief.observed",)
+
+
+class Decision(Message, tag="decision"):
+    action: str | None  # next action, None = stop
+    policy: str
+    gains: dict[str, Gain]  # candidate action -> information gain estimate
+    remaining: Gain  # expected remaining divergence I(z; X^unobserved | X^observed)
+    n_evals: int  # information-gain evaluations spent on this decision
+    compute_ms: float
+    model_id: str = ""
+    reason: str = ""  # why it stopped, or how it chose
+    ACTION_FIELDS = ("action", "gains")
+
+    def __post_init__(self):
+        _gains("gains", self.gains)
+        v.non_negative_int("n_evals", self.n_evals)
+        v.number("compute_ms", self.compute_ms, minimum=0.0)
+
+
+class Status(Message, tag="status"):
+    service: str
+    instance: str
+    state: str = "running"
+    uptime_s: float = 0.0
+    counters: dict[str, int] = {}
+    versions: dict[str, str] = {}
+    model_id: str = ""
+
+
+class _Reply(Message):
+    """Replies carry either their result fields or ``error`` (then the rest are defaults)."""
+
+    error: ErrorInfo | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+class PlanQuery(Message, tag="plan_query"):
+    """Ask for the next action given bags of features per observed modality OR a belief."""
+
+    observation: dict[str, np.ndarray] | None = None  # modality -> (V_m,) counts
+    belief: BeliefState | None = None
+    policy: str = "greedy"
+    candidates: list[str] | None = None  # None: every action whose modality is unobserved
+    seed: int = 0
+    n_samples: int | None = None  # posterior samples K; None: the planner's setting
+    model_id: str | None = None  # refuse (model_mismatch) if the planner holds another model
+    ACTION_FIELDS = ("candidates",)
+    MODALITY_FIELDS = ("observation", "belief.observed")
+
+    def __post_init__(self):
+        if (self.observation is None) == (self.belief is None):
+            raise ContractError("observation", "give exactly one of observation or belief")
+        if self.observation is not None:
+            self.observation = _bags("observation", self.observation)
+        v.non_negative_int("seed", self.seed)
+        if self.n_samples is not None and (v.non_negative_int("n_samples", self.n_samples) < 1):
+            raise ContractError("n_samples", "must be >= 1")
+
+
+class PlanReply(_Reply, tag="plan_reply"):
+    action: str | None = None  # None = stop (when ok)
+    policy: str = ""
+    gains: dict[str, Gain] = {}
+    remaining: Gain | None = None
+    n_evals: int = 0
+    compute_ms: float = 0.0
+    model_id: str = ""
+    ACTION_FIELDS = ("action", "gains")
+
+    def __post_init__(self):
+        _gains("gains", self.gains)
+        if self.error is None and self.remaining is None:
+            raise ContractError("remaining", "required in a successful reply")
+
+
+class PosteriorQuery(Message, tag="posterior_query"):
+    observation: dict[str, np.ndarray] | None = None  # None: the current episode's belief
+    seed: int = 0
+    n_samples: int | None = None
+    MODALITY_FIELDS = ("observation",)
+
+    def __post_init__(self):
+        if self.observation is not None:
+            self.observation = _bags("observation", self.observation)
+        v.non_negative_int("seed", self.seed)
+
+
+class PosteriorReply(_Reply, tag="posterior_reply"):
+    belief: BeliefState | None = None
+    model_id: str = ""
+
+    def __post_init__(self):
+        if self.error is None and self.belief is None:
+            raise ContractError("belief", "required in a successful reply")
+
+
+class ModelQuery(Message, tag="model_query"):
+    model_id: str | None = None  # None: whatever model the server holds
+
+
+class ModelReply(_Reply, tag="model_reply"):
+    """The model parameters (``shared.model.params.ModelParams``) as arrays."""
+
+    model_id: str = ""
+    modalities: list[str] = []
+    phi: list[np.ndarray] = []  # per modality (C+1, V_m), rows sum to 1
+    beta: np.ndarray | None = None  # (C+1,)
+    lam: float = 0.0
+    weights: np.ndarray | None = None  # (M,)
+    n_features: np.ndarray | None = None  # (M,) int64
+    action_modality: dict[str, str] = {}
+
+    def __post_init__(self):
+        if self.error is not None:
+            return
+        from shared.contract.model_check import check_model_reply
+
+        check_model_reply(self)
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {
+    cls.__name__: cls
+    for cls in (EpisodeEvent, RawSensing, Features, BeliefMsg, Decision, Status, PlanQuery,
+                PlanReply, PosteriorQuery, PosteriorReply, ModelQuery, ModelReply)
+}
+REPLY_TYPES = (PlanReply, PosteriorReply, ModelReply)

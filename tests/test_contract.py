@@ -1,0 +1,163 @@
+"""The message contract: roundtrips, the plain-msgpack wire schema, rejection of bad input."""
+
+from __future__ import annotations
+
+import msgpack
+import numpy as np
+import pytest
+from contract_samples import equal, samples
+
+from shared.contract import ContractError, Known, codec, decode, decode_any, encode
+from shared.contract import messages as m
+
+
+@pytest.mark.parametrize("name", list(samples()))
+def test_roundtrip_every_message(name):
+    msg = samples()[name]
+    data = encode(msg)
+    back = decode(data, type(msg))
+    assert equal(back, msg)
+    assert equal(decode_any(data), msg)
+
+
+def test_every_message_type_has_a_sample():
+    assert set(samples()) == set(m.MESSAGE_TYPES)
+
+
+def test_wire_is_plain_msgpack_with_documented_arrays():
+    msg = samples()["Features"]
+    raw = msgpack.unpackb(encode(msg))
+    assert raw["type"] == "features"
+    assert raw["header"]["robot"] == "test_bot" and raw["header"]["seq"] == 7
+    arr = raw["counts"]
+    assert arr["dtype"] == "int64" and arr["shape"] == [4]
+    assert np.frombuffer(arr["data"], "<i8").tolist() == [0, 3, 1, 0]
+
+
+def test_plain_msgpack_client_can_build_a_query():
+    # What a client in any language does: a map with the documented fields.
+    obs = np.array([1, 0, 2, 0], "<i8")
+    data = msgpack.packb({
+        "type": "plan_query",
+        "header": {"schema": 1, "robot": "r1", "episode": 0, "step": 0, "seq": 0,
+                   "stamp_ns": 0, "source": "client"},
+        "observation": {"v": {"dtype": "int64", "shape": [4], "data": obs.tobytes()}},
+        "policy": "greedy"})
+    q = decode(data, m.PlanQuery)
+    assert q.observation["v"].tolist() == [1, 0, 2, 0] and q.candidates is None
+
+
+def _wire(name):
+    return msgpack.unpackb(encode(samples()[name]))
+
+
+def _reject(data: dict | bytes, cls, field: str, words: str, known=None, code="bad_request"):
+    payload = data if isinstance(data, bytes) else msgpack.packb(data)
+    with pytest.raises(ContractError) as info:
+        decode(payload, cls, known)
+    assert info.value.field == field, str(info.value)
+    assert words in str(info.value)
+    assert info.value.code == code
+    return info.value
+
+
+def test_rejects_wrong_types():
+    d = _wire("Decision")
+    d["header"]["step"] = "two"
+    _reject(d, m.Decision, "header.step", "Expected `int`, got `str`")
+    d = _wire("Decision")
+    d["gains"]["grasp"] = [0.1]
+    _reject(d, m.Decision, "gains[...]", "Expected `array` of at least length 2")
+    d = _wire("EpisodeEvent")
+    d["event"] = "restart"
+    _reject(d, m.EpisodeEvent, "event", "restart")
+
+
+def test_rejects_nan_and_unnormalised_probabilities():
+    d = _wire("BeliefMsg")
+    d["belief"]["posterior"]["data"] = np.array([np.nan, 0.5, 0.5]).tobytes()
+    _reject(d, m.BeliefMsg, "belief.posterior", "NaN")
+    d["belief"]["posterior"]["data"] = np.array([0.5, 0.5, 0.5]).tobytes()
+    _reject(d, m.BeliefMsg, "belief.posterior", "not normalised")
+    d = _wire("Decision")
+    d["remaining"] = [float("nan"), 0.0]
+    _reject(d, m.Decision, "remaining.value", "NaN")
+    d = _wire("ModelReply")
+    d["phi"][1]["data"] = np.full((3, 2), 0.7).tobytes()
+    _reject(d, m.ModelReply, "phi[1]", "not normalised")
+
+
+def test_rejects_bad_arrays():
+    d = _wire("Features")
+    d["counts"]["dtype"] = "object"
+    _reject(d, m.Features, "counts", "dtype 'object' is not allowed")
+    d = _wire("Features")
+    d["counts"]["shape"] = [5]
+    _reject(d, m.Features, "counts", "needs 40")
+    d = _wire("Features")
+    d["counts"] = {"dtype": "int64", "shape": [2**40], "data": b""}
+    _reject(d, m.Features, "counts", "exceeds", code="too_large")
+    d = _wire("Features")
+    d["counts"]["data"] = np.array([0, -3, 1, 0]).tobytes()
+    _reject(d, m.Features, "counts", "negative counts")
+    d = _wire("Features")
+    d["counts"] = {"dtype": "float64", "shape": [4], "data": np.zeros(4).tobytes()}
+    _reject(d, m.Features, "counts", "must be integers")
+
+
+def test_rejects_garbage_and_oversized_messages():
+    _reject(b"\xc1\x00garbage", m.PlanQuery, "", "not a valid msgpack")
+    _reject(b"\x07", m.PlanQuery, "", "not a PlanQuery message")
+    _reject(_wire("PlanReply"), m.PlanQuery, "type", "is not PlanQuery")
+    with pytest.raises(ContractError) as info:
+        decode(b"\x00" * (codec.MAX_MESSAGE_BYTES + 1), m.PlanQuery)
+    assert info.value.code == "too_large"
+    with pytest.raises(ContractError):
+        decode("not bytes", m.PlanQuery)
+
+
+def test_rejects_inconsistent_query():
+    d = _wire("PlanQuery")
+    del d["observation"]
+    _reject(d, m.PlanQuery, "observation", "exactly one of observation or belief")
+    d = _wire("PlanReply")
+    del d["remaining"]
+    _reject(d, m.PlanReply, "remaining", "required")
+
+
+def test_unknown_actions_and_modalities_against_the_world_and_model():
+    known = Known(actions={"look", "grasp", "hit", "shake"}, modalities={"v", "h", "ah", "as"},
+                  vocab={"v": 4}, n_columns=3)
+    q = samples()["PlanQuery"]
+    assert decode(encode(q), m.PlanQuery, known).candidates == ["grasp"]
+    d = _wire("PlanQuery")
+    d["candidates"] = ["grasp", "fly"]
+    _reject(d, m.PlanQuery, "candidates[1]", "unknown action 'fly'", known, "unknown_name")
+    d = _wire("PlanQuery")
+    d["observation"]["x"] = d["observation"]["v"]
+    _reject(d, m.PlanQuery, "observation.x", "unknown modality 'x'", known, "unknown_name")
+    d = _wire("PlanQuery")
+    d["observation"]["v"] = {"dtype": "int64", "shape": [2], "data": bytes(16)}
+    _reject(d, m.PlanQuery, "observation.v", "vocabulary has 4", known)
+    _reject(_wire("Decision") | {"action": "fly"}, m.Decision, "action", "unknown action",
+            known, "unknown_name")
+
+
+def test_construction_validates_too():
+    with pytest.raises(ContractError, match="posterior"):
+        m.BeliefState(observed=[], posterior=np.array([0.9, 0.3]), particles=np.eye(2))
+    with pytest.raises(ContractError, match="robot"):
+        m.header("Bad Robot", "x")
+
+
+def test_new_fields_from_a_newer_writer_are_ignored():
+    d = _wire("Status")
+    d["added_in_a_later_revision"] = 1
+    assert decode(msgpack.packb(d), m.Status).service == "planner"
+
+
+def test_encode_refuses_unsupported_dtypes():
+    msg = samples()["RawSensing"]
+    msg.data["bad"] = np.array(["a"])
+    with pytest.raises(ContractError, match="not allowed"):
+        encode(msg)
