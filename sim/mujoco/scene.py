@@ -69,7 +69,8 @@ def _hollow(spec: ObjectSpec, top: float, closed: bool, mass_each: float) -> lis
             f' rgba="{_rgba(spec.rgba)}" mass="{mass_each:.5f}" {c}/>'.replace(
                 'contype="1" conaffinity="15"', 'contype="0" conaffinity="14"'))
     geoms.append(f'<geom name="bottom" type="cylinder" size="{r:.4f} {WALL / 2:.4f}"'
-                 f' pos="0 0 {WALL / 2:.4f}" rgba="{_rgba(spec.rgba)}" mass="{mass_each:.5f}" {c}/>')
+                 f' pos="0 0 {WALL / 2:.4f}" rgba="{_rgba(spec.rgba)}"'
+                 f' mass="{mass_each:.5f}" {c}/>')
     if closed:
         geoms.append(f'<geom name="shoulder" type="cylinder" size="{r:.4f} {WALL / 2:.4f}"'
                      f' pos="0 0 {top - WALL / 2:.4f}" rgba="{_rgba(spec.rgba)}"'
@@ -94,7 +95,8 @@ def _object_geoms(spec: ObjectSpec) -> list[str]:
     body = 0.8 * spec.height
     geoms = _hollow(spec, body, True, 0.9 * spec.mass / (N_WALL + 2))
     neck_h = spec.height - body
-    geoms.append(f'<geom name="neck" type="cylinder" size="{0.4 * spec.radius:.4f} {neck_h / 2:.4f}"'
+    geoms.append(f'<geom name="neck" type="cylinder"'
+                 f' size="{0.4 * spec.radius:.4f} {neck_h / 2:.4f}"'
                  f' pos="0 0 {body + neck_h / 2:.4f}" rgba="{rgba}" mass="{0.1 * spec.mass:.5f}"'
                  f' {c}/>')
     return geoms
@@ -169,7 +171,9 @@ def build_mjcf(spec: ObjectSpec) -> str:
             contype="2" conaffinity="0" condim="1" priority="2"/>
     </body>
   </worldbody>
-  <equality><weld name="hold" body1="hand" body2="object" active="false" solref="0.004 1"/></equality>
+  <equality>
+    <weld name="hold" body1="hand" body2="object" active="false" solref="0.004 1"/>
+  </equality>
   <actuator>
     <motor name="finger_l" joint="finger_l" gear="-1" ctrlrange="-30 30"/>
     <motor name="finger_r" joint="finger_r" gear="-1" ctrlrange="-30 30"/>
