@@ -1,0 +1,279 @@
+"""Information gain of sensing actions, Monte Carlo estimate of paper eq. (3).
+
+Model. The recognition state z of the object is represented by K posterior particles; particle
+k gives the object's predictive category mixture w_k (a row of ``Belief.particles``). Under
+particle k, one feature of modality m is drawn from
+
+    p_k^m(v) = sum_c w_kc phi^m_cv,
+
+and a hypothetical observation X^m is N^m = ``params.n_features[m]`` iid features, i.e.
+X^m | k ~ Multinomial(N^m, p_k^m). This is a documented approximation: the features of one
+hypothetical bag do not update the object's tables (the exact predictive is a Polya urn).
+With the particle uniform over the K particles,
+
+    IG_m = I(k; X^m) ~ (1/K) sum_k [ log P(X^[k] | k) - log (1/K) sum_k' P(X^[k] | k') ],
+
+with one hypothetical observation X^[k] drawn per particle (K joint samples). Multinomial
+coefficients cancel, so log P(X | k') = sum_v x_v log p_k'^m(v): a (K, V) @ (V, K) product fused
+with a log-sum-exp over its rows in one numba kernel, in float32 (log p floored at 1e-30; the
+float32 error of an estimate is ~1e-5 nats, far below its Monte Carlo error). The standard error
+is std(terms) / sqrt(K) (the terms share the denominator, so this is the usual approximation).
+The estimator is consistent and, for
+finite K, biased; ``shared.model.exact`` computes the exact value on small cases.
+
+Common random numbers. Features are drawn by inverse CDF from uniforms. For a given seed,
+slot i of a joint observation uses the uniform matrix U_i (K, N_max) from the stream
+``derive_seed(seed, "uniforms", i)``; every single-modality gain uses slot 0, so all candidate
+actions of one decision see the same uniforms (two modalities with identical feature
+distributions get identical estimates; near-ties are not decided by noise). In a joint set the
+modalities take slots 0, 1, ... in the order given, so they are conditionally independent given k.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from shared.model.seeds import derive_seed
+
+_ROW_TOL = 1e-6
+# p = 0 would give 0 * log 0 = nan; a floor of 1e-30 also keeps float32 sums precise
+_LOG_FLOOR = 1e-30
+_EXP_FLOOR = np.float32(-80.0)  # exp(-80) ~ 2e-35: negligible next to the row maximum's 1
+_LOG2E = np.float32(1.4426950408889634)
+_LN2 = np.float32(0.6931471805599453)
+
+
+@dataclass(frozen=True)
+class GainEstimate:
+    value: float
+    stderr: float
+
+
+def check_stochastic(name: str, a, ndim: int = 2) -> np.ndarray:
+    """`a` as a float64 array of `ndim` dims, finite, >= 0, rows summing to 1 (ValueError)."""
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim != ndim:
+        raise ValueError(f"{name} must be {ndim}-D, got shape {arr.shape}")
+    if arr.size == 0:
+        raise ValueError(f"{name} is empty (shape {arr.shape})")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains NaN or infinite values")
+    if np.any(arr < 0):
+        raise ValueError(f"{name} contains negative values")
+    sums = arr.sum(axis=-1)
+    if np.any(np.abs(sums - 1.0) > _ROW_TOL):
+        bad = int(np.argmax(np.abs(sums - 1.0)))
+        raise ValueError(f"{name} rows must sum to 1 (row {bad} sums to {sums.flat[bad]!r})")
+    return arr
+
+
+def check_n_features(name: str, n) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or int(n) < 1:
+        raise ValueError(f"{name} must be an int >= 1, got {n!r}")
+    return int(n)
+
+
+def _check_phi(name: str, phi, n_cat: int) -> np.ndarray:
+    phi = check_stochastic(name, phi)
+    if phi.shape[0] != n_cat:
+        raise ValueError(
+            f"{name} has {phi.shape[0]} rows but particles have {n_cat} columns (C+1)")
+    return phi
+
+
+def _uniforms(seed: int, slot: int, k: int, n: int) -> np.ndarray:
+    """(n, K) uniforms, feature-major: the first n' < n rows do not depend on n."""
+    rng = np.random.default_rng(derive_seed(int(seed), "uniforms", slot))
+    return rng.random((n, k))
+
+
+@njit(cache=True)
+def _inverse_cdf_counts(cdf, u, n):
+    """counts[k, v] = #{i < n : u[i, k] falls in bin v of cdf[k]} (cdf[k, -1] = inf)."""
+    k_count, v_count = cdf.shape
+    counts = np.zeros((k_count, v_count), dtype=np.float32)
+    for k in range(k_count):
+        c = cdf[k]
+        for i in range(n):
+            x = u[i, k]
+            if v_count <= 64:  # branch-free linear count beats binary search on small codebooks
+                b = 0
+                for v in range(v_count - 1):
+                    b += c[v] <= x
+            else:
+                lo, hi = 0, v_count - 1
+                while lo < hi:
+                    mid = (lo + hi) // 2
+                    if c[mid] > x:
+                        hi = mid
+                    else:
+                        lo = mid + 1
+                b = lo
+            counts[k, b] += 1.0
+    return counts
+
+
+@njit(cache=True, fastmath=True)
+def _sum_exp(row, mx, tmp, bits):
+    """sum_j exp(row[j] - mx) in float32: exp by 2^n * poly(z), |z| <= ln2/2 (rel. err ~1e-7),
+    written so that LLVM vectorises it (libm exp does not vectorise here)."""
+    n = row.shape[0]
+    for j in range(n):
+        x = row[j] - mx
+        if x < _EXP_FLOOR:
+            x = _EXP_FLOOR
+        y = x * _LOG2E
+        nf = np.floor(y + np.float32(0.5))
+        z = (y - nf) * _LN2
+        tmp[j] = np.float32(1.0) + z * (np.float32(1.0) + z * (np.float32(0.5) + z * (
+            np.float32(1.0 / 6) + z * (np.float32(1.0 / 24) + z * (
+                np.float32(1.0 / 120) + z * np.float32(1.0 / 720))))))
+        bits[j] = (np.int32(nf) + 127) << 23  # the float32 2^nf
+    scale = bits.view(np.float32)
+    s = np.float32(0.0)
+    for j in range(n):
+        s += tmp[j] * scale[j]
+    return s
+
+
+@njit(cache=True, fastmath=True)
+def _eq3_terms(counts, logp_t, out):
+    """out[i] = L[i, i] - log mean_j exp L[i, j] with L = counts @ logp_t, one row at a time
+    (the (K, K) matrix is never stored; each row stays in L1)."""
+    k, v = counts.shape
+    kk = logp_t.shape[1]
+    row = np.empty(kk, dtype=np.float32)
+    tmp = np.empty(kk, dtype=np.float32)
+    bits = np.empty(kk, dtype=np.int32)
+    log_k = math.log(kk)
+    for i in range(k):
+        row[:] = 0.0
+        for a in range(v):
+            c = counts[i, a]
+            if c != 0.0:
+                for j in range(kk):
+                    row[j] += c * logp_t[a, j]
+        mx = row[0]
+        for j in range(1, kk):
+            mx = max(mx, row[j])
+        s = _sum_exp(row, mx, tmp, bits)
+        out[i] = row[i] - (mx + math.log(s) - log_k)
+
+
+@njit(cache=True, fastmath=True)
+def _mixture(w, phi):
+    """w @ phi without BLAS: a threaded BLAS spins on tiny products and slows the kernel."""
+    k, c_count = w.shape
+    v = phi.shape[1]
+    p = np.zeros((k, v))
+    for i in range(k):
+        for c in range(c_count):
+            wc = w[i, c]
+            if wc != 0.0:
+                for j in range(v):
+                    p[i, j] += wc * phi[c, j]
+    return p
+
+
+def _draw_counts(p: np.ndarray, u: np.ndarray, n: int) -> np.ndarray:
+    cdf = np.cumsum(p, axis=1)
+    cdf[:, -1] = np.inf  # rounding must never push a uniform past the last bin
+    return _inverse_cdf_counts(cdf, u, n)
+
+
+def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
+                seed: int, u0: np.ndarray | None = None) -> GainEstimate:
+    k = particles.shape[0]
+    counts, logps = [], []
+    for slot, (phi, n) in enumerate(zip(phis, ns, strict=True)):
+        p = _mixture(particles, phi)
+        u = u0 if slot == 0 and u0 is not None else _uniforms(seed, slot, k, n)
+        counts.append(_draw_counts(p, u, n))
+        logps.append(np.log(np.maximum(p, _LOG_FLOOR)).T.astype(np.float32))
+    # log-likelihoods add over modalities: stack the codebooks of a joint observation
+    c = counts[0] if len(counts) == 1 else np.hstack(counts)
+    lp = np.ascontiguousarray(logps[0] if len(logps) == 1 else np.vstack(logps))
+    terms = np.empty(k)
+    _eq3_terms(c, lp, terms)
+    stderr = float(terms.std(ddof=1) / math.sqrt(k)) if k > 1 else float("inf")
+    return GainEstimate(float(terms.mean()), stderr)
+
+
+def information_gain(particles, phi_m, n_features, seed: int) -> GainEstimate:
+    """IG of one modality, paper eq. (3). particles (K, C+1), phi_m (C+1, V), N^m features."""
+    particles = check_stochastic("particles", particles)
+    phi = _check_phi("phi_m", phi_m, particles.shape[1])
+    n = check_n_features("n_features", n_features)
+    return _joint_gain(particles, [phi], [n], seed)
+
+
+def _particles_of(belief_or_particles) -> np.ndarray:
+    parts = getattr(belief_or_particles, "particles", belief_or_particles)
+    return check_stochastic("particles", parts)
+
+
+def _modality(params, m: str) -> tuple[np.ndarray, int]:
+    mods = tuple(params.modalities)
+    if m not in mods:
+        raise ValueError(f"unknown modality {m!r}; model has {mods}")
+    i = mods.index(m)
+    return np.asarray(params.phi[i], dtype=np.float64), int(np.asarray(params.n_features)[i])
+
+
+def _arrays_for(particles, params, modalities: Iterable[str]):
+    phis, ns = [], []
+    for m in modalities:
+        phi, n = _modality(params, m)
+        phis.append(_check_phi(f"phi[{m!r}]", phi, particles.shape[1]))
+        ns.append(check_n_features(f"n_features[{m!r}]", n))
+    return phis, ns
+
+
+def information_gains(belief_or_particles, params, candidates: Iterable[str],
+                      seed: int) -> dict[str, GainEstimate]:
+    """IG_m for every candidate modality, with common random numbers across candidates."""
+    particles = _particles_of(belief_or_particles)
+    cands = list(candidates)
+    if len(set(cands)) != len(cands):
+        raise ValueError(f"candidates contain duplicates: {cands}")
+    phis, ns = _arrays_for(particles, params, cands)
+    if not cands:
+        return {}
+    u0 = _uniforms(seed, 0, particles.shape[0], max(ns))  # shared by all candidates
+    return {m: _joint_gain(particles, [phi], [n], seed, u0)
+            for m, phi, n in zip(cands, phis, ns, strict=True)}
+
+
+def set_information_gain(belief_or_particles, params, modalities: Iterable[str],
+                         seed: int) -> GainEstimate:
+    """Joint I(z; X^A) for the set A of `modalities` (log-likelihoods add over modalities)."""
+    particles = _particles_of(belief_or_particles)
+    mods = list(modalities)
+    if len(set(mods)) != len(mods):
+        raise ValueError(f"modalities contain duplicates: {mods}")
+    if not mods:
+        return GainEstimate(0.0, 0.0)
+    phis, ns = _arrays_for(particles, params, mods)
+    return _joint_gain(particles, phis, ns, seed)
+
+
+def remaining_divergence(belief, params, seed: int,
+                         observed: Iterable[str] | None = None) -> GainEstimate:
+    """I(z; X^{M \\ O} | X^O): the expected KL from the current posterior to the final one
+    (all modalities observed). O defaults to ``belief.observed``. 0 when nothing is left."""
+    obs = set(belief.observed if observed is None else observed)
+    unknown = obs - set(params.modalities)
+    if unknown:
+        raise ValueError(f"observed contains unknown modalities {sorted(unknown)}")
+    rest = [m for m in params.modalities if m not in obs]
+    return set_information_gain(belief, params, rest, seed)
+
+
+def gains_table(gains: Mapping[str, GainEstimate]) -> dict[str, tuple[float, float]]:
+    """Plain {modality: (value, stderr)} for serialisation."""
+    return {m: (g.value, g.stderr) for m, g in gains.items()}
