@@ -35,10 +35,10 @@ def _log_multinomial(counts: np.ndarray, p: np.ndarray) -> np.ndarray:
     """(K, n_outcomes) log Mult(counts | N, p_k) for every particle k and outcome."""
     n = counts.sum(axis=1)
     log_coef = gammaln(n + 1.0) - gammaln(counts + 1.0).sum(axis=1)
-    with np.errstate(divide="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):
         logp = np.log(p)
-    # 0 * log 0 = 0: a zero count contributes nothing even where p is 0
-    terms = np.where(counts[None, :, :] > 0, counts[None, :, :] * logp[:, None, :], 0.0)
+        # 0 * log 0 = 0: a zero count contributes nothing even where p is 0
+        terms = np.where(counts[None, :, :] > 0, counts[None, :, :] * logp[:, None, :], 0.0)
     return log_coef[None, :] + terms.sum(axis=2)
 
 
@@ -64,7 +64,7 @@ def exact_information_gain(particles, phis, n_features, max_outcomes: int = 2_00
         if phi.shape[0] != particles.shape[1]:
             raise ValueError(
                 f"phis[{i}] has {phi.shape[0]} rows but particles have {particles.shape[1]}")
-    sizes = [math.comb(n + phi.shape[1] - 1, phi.shape[1] - 1) for phi, n in zip(phis, ns)]
+    sizes = [math.comb(n + p.shape[1] - 1, p.shape[1] - 1) for p, n in zip(phis, ns, strict=True)]
     if math.prod(sizes) > max_outcomes:
         raise ValueError(f"too many outcomes to enumerate: {math.prod(sizes)} > {max_outcomes}")
 
