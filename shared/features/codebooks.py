@@ -1,0 +1,91 @@
+"""Codebooks: per modality a standardisation (mean, scale) and k-means centres.
+
+Saved with `shared.persist` (kind "codebooks", version 1): key "modalities" (M,) str, and for
+each modality m: "m.centers" (K, D), "m.mean" (D,), "m.scale" (D,) float64.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.features import audio, haptic, vision
+from shared.features.errors import FeatureError
+from shared.features.kmeans import kmeans
+from shared.persist import ArraySpec, ModelFileError, load_arrays, save_arrays
+
+KIND, VERSION = "codebooks", 1
+#: The paper's codebook sizes: vision 25, shake sound 25, hit sound 25, haptic 5.
+DEFAULT_SIZES = {"v": 25, "as": 25, "ah": 25, "h": 5}
+DESCRIBE = {"v": vision.descriptors, "as": audio.descriptors, "ah": audio.descriptors,
+            "h": haptic.descriptors}
+
+
+def describe(modality: str, data) -> np.ndarray:
+    try:
+        fn = DESCRIBE[modality]
+    except KeyError:
+        raise FeatureError(f"unknown modality {modality!r}; known: {', '.join(DESCRIBE)}") from None
+    return fn(data)
+
+
+@dataclass(frozen=True)
+class Codebook:
+    centers: np.ndarray   # (K, D) in standardised units
+    mean: np.ndarray      # (D,)
+    scale: np.ndarray     # (D,)
+
+    @property
+    def size(self) -> int:
+        return int(self.centers.shape[0])
+
+
+class Codebooks(dict):
+    """modality -> Codebook."""
+
+    def save(self, path: str | os.PathLike):
+        arrays = {"modalities": np.array(sorted(self), dtype=str)}
+        for m, cb in self.items():
+            arrays[f"{m}.centers"], arrays[f"{m}.mean"], arrays[f"{m}.scale"] = (
+                cb.centers, cb.mean, cb.scale)
+        return save_arrays(path, KIND, VERSION, arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Codebooks:
+        with np.load(path, allow_pickle=False) as npz:
+            names = [str(m) for m in npz["modalities"]] if "modalities" in npz.files else []
+        spec = {"modalities": ArraySpec("U", 1)}
+        for m in names:
+            spec |= {f"{m}.centers": ArraySpec("f", 2), f"{m}.mean": ArraySpec("f", 1),
+                     f"{m}.scale": ArraySpec("f", 1)}
+        raw = load_arrays(path, KIND, VERSION, spec)
+        out = cls()
+        for m in names:
+            cb = Codebook(raw[f"{m}.centers"], raw[f"{m}.mean"], raw[f"{m}.scale"])
+            if not (cb.mean.shape == cb.scale.shape == cb.centers.shape[1:]):
+                raise ModelFileError(f"{path}: codebook {m!r} has inconsistent shapes")
+            out[m] = cb
+        return out
+
+
+def fit_codebooks(observations: Iterable[tuple[str, Mapping]], sizes: Mapping[str, int] | None
+                  = None, seed: int = 0) -> Codebooks:
+    """Fit one codebook per modality from (modality, raw data) pairs (e.g. RawObservation's
+    `.modality, .data`). Descriptors are standardised per dimension, then k-means clustered."""
+    sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
+    pools: dict[str, list[np.ndarray]] = {}
+    for modality, data in observations:
+        pools.setdefault(modality, []).append(describe(modality, data))
+    missing = sorted(set(sizes) - set(pools))
+    if missing:
+        raise FeatureError(f"no observations for modality(ies) {', '.join(missing)}")
+    out = Codebooks()
+    for i, m in enumerate(sorted(sizes)):
+        x = np.concatenate(pools[m])
+        mean, scale = x.mean(0), x.std(0)
+        scale = np.where(scale > 1e-12, scale, 1.0)
+        out[m] = Codebook(kmeans((x - mean) / scale, int(sizes[m]), seed + i), mean, scale)
+    return out
