@@ -7,6 +7,8 @@ from pathlib import Path
 
 import pytest
 
+pytest_plugins = ["bus_fixtures"]
+
 
 def _exp1_path() -> Path:
     env = os.environ.get("SAGURI_DATA")

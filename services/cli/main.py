@@ -13,6 +13,9 @@ import sys
 
 COMMAND_MODULES = [
     "services.cli.bench",
+    "services.cli.router",
+    "services.cli.run",
+    "services.cli.launch",
 ]
 
 

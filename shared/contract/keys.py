@@ -82,7 +82,9 @@ def model(robot: str) -> str:
     return _key(robot, "model")
 
 
-def alive(robot: str, service: str, instance: str = "*") -> str:
+def alive(robot: str, service: str = "*", instance: str = "*") -> str:
+    if service == "**":
+        return _key(robot, "alive", "**")
     return _key(robot, "alive", _detail(service, "service"), _detail(instance, "instance"))
 
 

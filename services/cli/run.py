@@ -1,0 +1,54 @@
+"""`saguri run <service> [options]`: run one service (``services.<service>.main(argv)``)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import re
+import sys
+
+import services
+
+NOT_SERVICES = {"cli", "bench", "launcher", "router"}
+
+
+def available() -> list[str]:
+    return sorted(m.name for m in pkgutil.iter_modules(services.__path__)
+                  if m.ispkg and m.name not in NOT_SERVICES and not m.name.startswith("_"))
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="run one service (sim, features, inference, planner, ...)",
+                       description="Run one service; its options follow its name "
+                       "(`saguri run planner --help`).", add_help=True)
+    p.add_argument("service", help=f"one of: {', '.join(available()) or '(none installed)'}")
+    p.add_argument("argv", nargs=argparse.REMAINDER, help="the service's own options")
+    p.set_defaults(func=_run)
+
+
+def load(name: str):
+    """The ``main`` of service ``name``; a clear ``SystemExit`` message if there is none."""
+    if not re.fullmatch(r"[a-z][a-z0-9_]*", name) or name in NOT_SERVICES:
+        raise SystemExit(f"saguri run: {name!r} is not a service "
+                         f"(available: {', '.join(available())})")
+    try:
+        module = importlib.import_module(f"services.{name}")
+    except ModuleNotFoundError as e:
+        if e.name in (f"services.{name}", "services"):
+            raise SystemExit(f"saguri run: unknown service {name!r} "
+                             f"(available: {', '.join(available())})") from None
+        raise
+    main = getattr(module, "main", None)
+    if main is None:
+        raise SystemExit(f"saguri run: services.{name} has no main(argv)")
+    return main
+
+
+def _run(args) -> int:
+    main = load(args.service)
+    return int(main(list(args.argv)) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(_run(argparse.Namespace(service=sys.argv[1], argv=sys.argv[2:])))

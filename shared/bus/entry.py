@@ -1,0 +1,41 @@
+"""``service_main``: the ``main(argv)`` of every service (``saguri run <service> ...``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+from shared.bus.args import add_bus_arguments, config_from_args
+from shared.bus.base import QueryError
+from shared.config import ConfigError
+
+
+def setup_logging() -> None:
+    level = os.environ.get("SAGURI_LOG", "INFO").upper()
+    logging.basicConfig(level=level, stream=sys.stderr,
+                        format="%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s",
+                        datefmt="%H:%M:%S")
+
+
+def service_main(cls, argv: list[str] | None = None, args: argparse.Namespace | None = None,
+                 configure=None) -> int:
+    """Parse the common flags (plus ``cls.add_arguments(parser)`` if defined), layer the
+    configuration, run the service. ``configure(cfg, args)`` may adjust the config."""
+    if args is None:
+        parser = argparse.ArgumentParser(prog=f"saguri run {cls.name}", description=cls.__doc__)
+        add_bus_arguments(parser)
+        if hasattr(cls, "add_arguments"):
+            cls.add_arguments(parser)
+        args = parser.parse_args(argv)
+    setup_logging()
+    try:
+        cfg = config_from_args(args, cls.config_class)
+        if configure is not None:
+            configure(cfg, args)
+        service = cls.from_args(cfg, args) if hasattr(cls, "from_args") else cls(cfg)
+        return service.run()
+    except (ConfigError, QueryError) as e:
+        logging.getLogger("saguri").error("%s: %s", cls.name, e)
+        return 2 if isinstance(e, ConfigError) else 1

@@ -1,0 +1,268 @@
+"""The service skeleton: every bus process is a ``Service`` subclass.
+
+Zenoh callbacks only put (key, payload) or the query on a bounded inbox; ``run`` opens the
+session (context manager), calls ``setup`` (declare subscriptions/queryables), declares the
+liveliness token ``alive/<service>/<instance>`` once ready, then loops: decode + validate
+each inbox item and call its handler, call ``tick``, publish the heartbeat ``Status``.
+SIGINT/SIGTERM end the loop; the token, declarations and session are released; exit code 0.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import signal
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from contextlib import nullcontext
+from typing import Any, ClassVar
+
+from shared.bus.base import Bus, QueryError
+from shared.bus.zconfig import instance_name
+from shared.config import ServiceConfig
+from shared.contract import ContractError, Known, decode, encode, keys
+from shared.contract import messages as m
+
+log = logging.getLogger("saguri.service")
+_WAKE = object()
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for dist, name in (("saguri", "saguri"), ("eclipse-zenoh", "zenoh")):
+        try:
+            out[name] = version(dist)
+        except PackageNotFoundError:
+            out[name] = "unknown"
+    return out
+
+
+class Service:
+    name: ClassVar[str] = ""  # the <service> key chunk, e.g. "planner"
+    config_class: ClassVar[type] = ServiceConfig
+    tick_s: ClassVar[float] = 0.05  # upper bound between two ``tick`` calls
+
+    def __init__(self, cfg: Any, bus: Bus | None = None):
+        keys.chunk(self.name, "service name")
+        self.cfg = cfg
+        self.robot = keys.chunk(cfg.bus.robot, "robot")
+        self.instance = instance_name(cfg.bus)
+        self.source = f"{self.name}/{self.instance}"
+        self.bus: Bus | None = bus
+        self._own_bus = bus is None
+        self.inbox: queue.Queue = queue.Queue(maxsize=cfg.bus.queue_size)
+        self.counters: Counter[str] = Counter()
+        self.model_id = ""
+        self.state = "starting"
+        self._seq: Counter[str] = Counter()
+        self._handles: list = []
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+
+    # -- to override -------------------------------------------------------------------------
+    def setup(self) -> None:
+        """Declare subscriptions and queryables (``subscribe``/``serve``), load models."""
+
+    def tick(self) -> None:
+        """Periodic work on the loop thread (at least every ``tick_s``)."""
+
+    def teardown(self) -> None:
+        """Release what ``setup`` acquired (declarations are released by the skeleton)."""
+
+    # -- helpers -----------------------------------------------------------------------------
+    def header(self, episode: int = 0, step: int = 0) -> m.Header:
+        return m.header(self.robot, self.source, episode, step)
+
+    def _enqueue(self, item) -> None:
+        try:
+            self.inbox.put_nowait(item)
+        except queue.Full:
+            self.counters["inbox_overflow"] += 1  # never block a zenoh thread
+
+    def subscribe(self, key_expr: str, msg_type: type[m.Message],
+                  handler: Callable[[Any, str], None],
+                  known: Known | Callable[[], Known | None] | None = None) -> None:
+        """``handler(msg, key)`` runs on the loop for each valid message; invalid ones are
+        counted (``rejected``) and logged, never passed on."""
+        entry = (msg_type, handler, known)
+        self._handles.append(self.bus.subscribe(
+            key_expr, lambda key, payload: self._enqueue(("sample", key, payload, entry))))
+
+    def serve(self, key: str, query_type: type[m.Message], reply_type: type[m._Reply],
+              handler: Callable[[Any], m._Reply],
+              known: Known | Callable[[], Known | None] | None = None) -> None:
+        """``handler(query) -> reply`` runs on the loop. Every query gets exactly one reply:
+        the handler's, or an error reply (bad input names the field; a handler exception is
+        an ``internal`` error); then it is dropped. The service keeps serving."""
+        entry = (query_type, reply_type, handler, known)
+        self._handles.append(self.bus.serve(
+            key, lambda q: self._enqueue(("query", q, entry))))
+
+    def publish(self, key: str, msg: m.Message) -> None:
+        """Publish ``msg`` on ``key``; stamps the header's per-key ``seq`` and ``stamp_ns``."""
+        msg.header.seq = self._seq[key]
+        msg.header.stamp_ns = time.time_ns()
+        self._seq[key] += 1
+        self.bus.publish(key, encode(msg))
+        self.counters[f"sent.{keys.parse(key).kind}"] += 1
+
+    def request(self, key: str, msg: m.Message, reply_type: type[m._Reply],
+                timeout: float | None = None, known: Known | None = None):
+        """One query (with an explicit timeout: ``bus.query_timeout_s`` unless given) -> the
+        first reply. Raises ``QueryError`` if nobody answers or the reply is an error."""
+        return request(self.bus, key, msg, reply_type,
+                       timeout or self.cfg.bus.query_timeout_s, known)
+
+    def stop(self) -> None:
+        self._stop.set()
+        try:
+            self.inbox.put_nowait(_WAKE)
+        except queue.Full:
+            pass
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    # -- the loop ----------------------------------------------------------------------------
+    def _known(self, known):
+        return known() if callable(known) else known
+
+    def _handle(self, item) -> None:
+        if item is _WAKE:
+            return
+        if item[0] == "sample":
+            _, key, payload, (msg_type, handler, known) = item
+            try:
+                msg = decode(payload, msg_type, self._known(known))
+            except ContractError as e:
+                self.counters["rejected"] += 1
+                log.warning("rejected message on %s: %s", key, e)
+                return
+            self.counters[f"received.{keys.parse(key).kind}"] += 1
+            try:
+                handler(msg, key)
+            except Exception:
+                self.counters["handler_errors"] += 1
+                log.exception("handler failed for a message on %s", key)
+            return
+        _, query, (query_type, reply_type, handler, known) = item
+        with _dropping(query):
+            try:
+                msg = decode(query.payload, query_type, self._known(known))
+                hdr = msg.header
+                reply = handler(msg)
+                if not isinstance(reply, reply_type):
+                    raise TypeError(f"handler returned {type(reply).__name__}, "
+                                    f"not {reply_type.__name__}")
+                reply.header = self.header(hdr.episode, hdr.step)
+                self.counters["queries_ok"] += 1
+            except ContractError as e:
+                self.counters["queries_rejected"] += 1
+                log.warning("rejected query on %s: %s", query.key, e)
+                reply = reply_type(header=self.header(), error=m.ErrorInfo(
+                    code=e.code, field=e.field, message=str(e)))
+            except Exception as e:
+                self.counters["queries_failed"] += 1
+                log.exception("query handler failed on %s", query.key)
+                reply = reply_type(header=self.header(), error=m.ErrorInfo(
+                    code="internal", message=f"{type(e).__name__}: {e}"))
+            query.reply(encode(reply))
+
+    def heartbeat(self) -> None:
+        self.publish(keys.status(self.robot, self.name), m.Status(
+            header=self.header(), service=self.name, instance=self.instance, state=self.state,
+            uptime_s=time.monotonic() - self._t0, counters=dict(self.counters),
+            versions=versions(), model_id=self.model_id))
+
+    def process(self, timeout: float = 0.0) -> bool:
+        """Handle one inbox item (waiting up to ``timeout``); False if there was none."""
+        try:
+            item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
+        except queue.Empty:
+            return False
+        self._handle(item)
+        return True
+
+    def run(self) -> int:
+        restore = _install_signals(self.stop)
+        try:
+            opener = nullcontext(self.bus) if self.bus is not None else _open(self.cfg.bus)
+            with opener as bus:
+                self.bus = bus
+                self._serve_forever()
+        finally:
+            restore()
+        return 0
+
+    def _serve_forever(self) -> None:
+        try:
+            self.setup()
+            token = self.bus.token(keys.alive(self.robot, self.name, self.instance))
+            self.state = "running"
+            log.info("%s ready (robot %s)", self.source, self.robot)
+            period = self.cfg.bus.heartbeat_s
+            next_beat = time.monotonic()
+            try:
+                while not self._stop.is_set():
+                    now = time.monotonic()
+                    if now >= next_beat:
+                        self.heartbeat()
+                        next_beat = now + period
+                    self.process(timeout=max(0.001, min(self.tick_s, next_beat - now)))
+                    self.tick()
+                self.state = "stopping"
+                self.heartbeat()
+            finally:
+                token.undeclare()
+        finally:
+            for h in self._handles:
+                h.undeclare()
+            self._handles.clear()
+            self.teardown()
+            log.info("%s stopped", self.source)
+
+
+class _dropping:
+    """Context manager that drops a query whatever happens (else its caller waits)."""
+
+    def __init__(self, query):
+        self.query = query
+
+    def __enter__(self):
+        return self.query
+
+    def __exit__(self, *exc):
+        self.query.drop()
+
+
+def _open(bus_cfg):
+    from shared.bus.zbus import ZenohBus
+
+    return ZenohBus.open(bus_cfg)
+
+
+def _install_signals(stop: Callable[[], None]) -> Callable[[], None]:
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = {s: signal.signal(s, lambda *_: stop()) for s in (signal.SIGINT, signal.SIGTERM)}
+    return lambda: [signal.signal(s, h) for s, h in previous.items()]
+
+
+def request(bus: Bus, key: str, msg: m.Message, reply_type: type[m._Reply], timeout: float,
+            known: Known | None = None):
+    """Send ``msg`` as a query on ``key``; the first reply, decoded and validated. Raises
+    ``QueryError`` on no answer within ``timeout``, an undecodable reply or an error reply."""
+    payloads = bus.query(key, encode(msg), timeout)
+    try:
+        reply = decode(payloads[0], reply_type, known)
+    except ContractError as e:
+        raise QueryError(f"{key}: invalid reply: {e}", "bad_reply", e.field) from None
+    if reply.error is not None:
+        err = reply.error
+        raise QueryError(f"{key}: {err.code}: {err.message}", err.code, err.field)
+    return reply

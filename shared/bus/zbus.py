@@ -1,0 +1,128 @@
+"""``ZenohBus``: the bus interface on a zenoh session (opened from ``BusConfig``)."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+
+import zenoh
+
+from shared.bus.base import QueryError
+from shared.bus.zconfig import put_options, zenoh_config
+from shared.config import BusConfig
+from shared.contract import keys
+
+log = logging.getLogger("saguri.bus")
+
+
+class _Query:
+    """A received query, safe to keep after the callback returns; reply then ``drop``."""
+
+    __slots__ = ("_query", "_key", "key", "payload")
+
+    def __init__(self, query: zenoh.Query, serve_key: str):
+        self._query = query
+        self._key = serve_key
+        self.key = str(query.key_expr)
+        self.payload = query.payload.to_bytes() if query.payload is not None else b""
+
+    def reply(self, payload: bytes) -> None:
+        self._query.reply(self._key, payload)
+
+    def drop(self) -> None:
+        self._query.drop()
+
+
+class ZenohBus:
+    def __init__(self, session: zenoh.Session):
+        self.session = session
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._lock = threading.Lock()
+
+    @classmethod
+    def open(cls, bus: BusConfig) -> ZenohBus:
+        try:
+            return cls(zenoh.open(zenoh_config(bus)))
+        except zenoh.ZError as e:
+            where = ", ".join(bus.listen if bus.mode == "router" else bus.connect)
+            raise QueryError(f"cannot open a zenoh {bus.mode} session ({where}): {e}") from None
+
+    def __enter__(self) -> ZenohBus:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def publish(self, key: str, payload: bytes) -> None:
+        pub = self._publishers.get(key)
+        if pub is None:
+            with self._lock:
+                pub = self._publishers.get(key)
+                if pub is None:
+                    pub = self._publishers[key] = self.session.declare_publisher(
+                        key, **put_options(key))
+        pub.put(payload)
+
+    def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None]):
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.payload.to_bytes())
+
+        return self.session.declare_subscriber(key_expr, on_sample)
+
+    def serve(self, key: str, callback):
+        return self.session.declare_queryable(key, lambda q: callback(_Query(q, key)),
+                                              complete=True)
+
+    def query(self, key: str, payload: bytes, timeout: float) -> list[bytes]:
+        """All ok replies to one query. Raises ``QueryError`` when there is none, saying
+        whether nobody serves ``key`` (answered at once) or the timeout passed."""
+        if not timeout or timeout <= 0:
+            raise ValueError("every query needs a positive timeout")
+        t0 = time.monotonic()
+        opts = {}
+        try:
+            opts = {"priority": put_options(key)["priority"]}
+        except keys.KeyExprError:
+            pass
+        replies = self.session.get(key, payload=payload, timeout=timeout, **opts)
+        out, errors = [], []
+        for reply in replies:
+            if reply.ok is not None:
+                out.append(reply.ok.payload.to_bytes())
+            else:
+                errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+        if out:
+            return out
+        elapsed = time.monotonic() - t0
+        if errors:
+            raise QueryError(f"{key}: error reply: {errors[0]}", "error")
+        if elapsed < timeout * 0.9:
+            raise QueryError(f"{key}: no queryable answered (nothing serves this key; "
+                             f"is its service running?) after {elapsed * 1e3:.0f} ms",
+                             "unavailable")
+        raise QueryError(f"{key}: no reply within the {timeout:g} s timeout", "timeout")
+
+    def token(self, key: str):
+        return self.session.liveliness().declare_token(key)
+
+    def watch_alive(self, key_expr: str, callback: Callable[[str, bool], None]):
+        def on_sample(sample: zenoh.Sample) -> None:
+            callback(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        return self.session.liveliness().declare_subscriber(key_expr, on_sample, history=True)
+
+    def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
+        replies = self.session.liveliness().get(key_expr, timeout=timeout)
+        return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
+
+    def close(self) -> None:
+        for pub in self._publishers.values():
+            try:
+                pub.undeclare()
+            except zenoh.ZError:
+                pass
+        self._publishers.clear()
+        if not self.session.is_closed():
+            self.session.close()
