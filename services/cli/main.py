@@ -13,6 +13,7 @@ import sys
 
 COMMAND_MODULES = [
     "services.cli.bench",
+    "services.cli.sim",
     "services.cli.router",
     "services.cli.run",
     "services.cli.launch",

@@ -1,7 +1,7 @@
 """Impact sound: modal synthesis driven by the physics' contact impulses, plus a microphone.
 
 An impact of impulse J (N s) at time t excites the struck body's modes: a sum of damped
-sinusoids a_k exp(-d_k (t - t0)) sin(2 pi f_k (t - t0)), with f_k = ratio_k * freq_scale / size
+sinusoids a_k exp(-d_k (t - t0)) sin(2 pi f_k (t - t0)), with f_k = ratio_k * f0, f0 = freq_scale / 0.08 m * (0.08 m / size)^0.3
 and d_k growing with frequency, shaped by the material's contact time (a raised-cosine force
 pulse: soft contacts are long and dull). The microphone adds room noise (pink-ish, fixed level),
 its own white noise, a seeded gain jitter and clips to [-1, 1]. Output: float32 waveform at
@@ -16,10 +16,12 @@ from scipy.signal import fftconvolve, lfilter
 from sim.mujoco.objects import MODE_RATIOS, ObjectSpec
 
 SAMPLE_RATE = 16000
-IR_SECONDS = 0.8
-ROOM_NOISE = 0.002          # rms of the room noise (full scale)
+IR_SECONDS = 1.5
+ROOM_NOISE = 0.001          # rms of the room noise (full scale)
 MIC_NOISE = 0.0005
 GAIN = 4.0                  # full scale per (N s) of impulse at unit loudness
+REF_SIZE = 0.08             # m
+SIZE_EXPONENT = 0.3
 BELL_FREQS = (3100.0, 5400.0, 7300.0)
 BELL_DECAY = 60.0
 
@@ -39,7 +41,9 @@ def modal_ir(freqs, decays, amps, contact_time: float, seconds: float = IR_SECON
 
 def object_ir(spec: ObjectSpec, radius_scale: float = 1.0) -> np.ndarray:
     mat = spec.material
-    f0 = mat.freq_scale / (spec.size * radius_scale)
+    # Pitch falls with size, but more weakly than 1/size: wall thickness grows with size.
+    size = spec.size * radius_scale
+    f0 = mat.freq_scale / REF_SIZE * (REF_SIZE / size) ** SIZE_EXPONENT
     ratios = np.asarray(MODE_RATIOS[spec.shape])
     freqs = f0 * ratios
     decays = mat.decay * ratios ** 0.7

@@ -26,12 +26,12 @@ class Material:
 
 
 MATERIALS = {
-    "vinyl": Material("vinyl", 1200, 9.0, 90.0, 6e-3, 0.5),
-    "polyethylene": Material("polyethylene", 950, 45.0, 45.0, 6e-4, 0.9),
-    "pet": Material("pet", 1380, 30.0, 35.0, 4e-4, 0.8),
-    "steel": Material("steel", 7850, 95.0, 9.0, 1.5e-4, 1.0),
-    "polypropylene": Material("polypropylene", 900, 40.0, 55.0, 5e-4, 0.8),
-    "stainless": Material("stainless", 8000, 140.0, 4.0, 1e-4, 1.2),
+    "vinyl": Material("vinyl", 1200, 9.0, 30.0, 6e-3, 0.6),
+    "polyethylene": Material("polyethylene", 950, 45.0, 12.0, 6e-4, 0.9),
+    "pet": Material("pet", 1380, 30.0, 9.0, 4e-4, 0.8),
+    "steel": Material("steel", 7850, 95.0, 3.0, 1.5e-4, 1.0),
+    "polypropylene": Material("polypropylene", 900, 40.0, 15.0, 5e-4, 0.8),
+    "stainless": Material("stainless", 8000, 140.0, 1.5, 1e-4, 1.2),
 }
 
 #: Ratios of the first modes to the fundamental, per shape.
