@@ -1,7 +1,8 @@
 """Impact sound: modal synthesis driven by the physics' contact impulses, plus a microphone.
 
 An impact of impulse J (N s) at time t excites the struck body's modes: a sum of damped
-sinusoids a_k exp(-d_k (t - t0)) sin(2 pi f_k (t - t0)), with f_k = ratio_k * f0, f0 = freq_scale / 0.08 m * (0.08 m / size)^0.3
+sinusoids a_k exp(-d_k (t - t0)) sin(2 pi f_k (t - t0)), with f_k = ratio_k * f0,
+f0 = freq_scale / 0.08 m * (0.08 m / size)^0.3,
 and d_k growing with frequency, shaped by the material's contact time (a raised-cosine force
 pulse: soft contacts are long and dull). The microphone adds room noise (pink-ish, fixed level),
 its own white noise, a seeded gain jitter and clips to [-1, 1]. Output: float32 waveform at
