@@ -13,6 +13,8 @@ def register(sub) -> None:
                    help="start only these processes of the spec (repeatable)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VAL",
                    help="configuration override passed to every `saguri run` process")
+    p.add_argument("--connect", metavar="ENDPOINT",
+                   help="router endpoint instead of the spec's (e.g. tls/robot.local:7448)")
     p.add_argument("--ready-timeout", type=float, default=None, metavar="S",
                    help="seconds to wait for each process to be ready (default: the spec's)")
     p.set_defaults(func=_run)
@@ -21,4 +23,5 @@ def register(sub) -> None:
 def _run(args) -> int:
     from services.launcher import launch
 
-    return launch(args.spec, only=args.only, sets=args.sets, ready_timeout=args.ready_timeout)
+    return launch(args.spec, only=args.only, sets=args.sets, ready_timeout=args.ready_timeout,
+                  connect=args.connect)

@@ -17,6 +17,9 @@ def setup_logging() -> None:
     logging.basicConfig(level=level, stream=sys.stderr,
                         format="%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s",
                         datefmt="%H:%M:%S")
+    import zenoh
+
+    zenoh.try_init_log_from_env()  # RUST_LOG=... shows zenoh's own logs (e.g. ACL denials)
 
 
 def service_main(cls, argv: list[str] | None = None, args: argparse.Namespace | None = None,

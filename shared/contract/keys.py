@@ -33,7 +33,7 @@ class KeyExprError(ContractError):
 def chunk(value: str, what: str) -> str:
     """Validate one key chunk (robot, action, modality, service, instance): snake_case."""
     if not isinstance(value, str) or not _CHUNK.match(value):
-        raise KeyExprError(f"{what} {value!r} is not a lowercase snake_case key chunk", what)
+        raise KeyExprError(f"{what} {value!r} is not a lowercase snake_case key chunk")
     return value
 
 

@@ -1,0 +1,211 @@
+"""The launcher: start processes with subprocess, wait for their liveliness tokens, stream
+their output with a ``[name]`` prefix, restart crashed ones with exponential backoff, stop
+them all (SIGTERM, then SIGKILL after a grace period) in reverse order."""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+from services.launcher.spec import LaunchSpec, ProcessSpec
+from shared.bus.base import QueryError
+from shared.bus.zbus import ZenohBus
+from shared.config import ServiceConfig, load_config
+from shared.contract import keys
+
+_print_lock = threading.Lock()
+
+
+def say(name: str, line: str, stream=None) -> None:
+    with _print_lock:
+        out = stream or sys.stdout
+        out.write(f"[{name}] {line}\n")
+        out.flush()
+
+
+class LaunchError(RuntimeError):
+    """A process could not be started or did not become ready."""
+
+
+@dataclass
+class Running:
+    spec: ProcessSpec
+    popen: subprocess.Popen | None = None
+    started: float = 0.0
+    restarts: int = 0
+    next_start: float | None = None  # scheduled restart time
+    ready: bool = False
+    reader: threading.Thread | None = None
+    history: list[int] = field(default_factory=list)  # exit codes
+
+
+class Launcher:
+    def __init__(self, spec: LaunchSpec, stable_s: float = 10.0):
+        self.spec = spec
+        self.stable_s = stable_s  # a process up this long gets its backoff reset
+        self.procs = [Running(p) for p in spec.processes]
+        self.bus: ZenohBus | None = None
+        self._alive: set[str] = set()
+        self._events: queue.Queue = queue.Queue()
+        self._watches: list = []
+        cfg = load_config(ServiceConfig, spec.config, list(spec.sets))
+        cfg.bus.robot, cfg.bus.mode, cfg.bus.connect = spec.robot, "client", [spec.connect]
+        self.bus_cfg = cfg.bus
+
+    # -- processes -------------------------------------------------------------------------
+    def token(self, p: ProcessSpec) -> str:
+        return keys.alive(self.spec.robot, p.service, p.name)
+
+    def _spawn(self, r: Running) -> None:
+        env = {**os.environ, "SAGURI_INSTANCE": r.spec.name, "PYTHONUNBUFFERED": "1",
+               **r.spec.env}
+        try:
+            # Never fork a process holding a session: subprocess execs at once in the child.
+            r.popen = subprocess.Popen(list(r.spec.argv), stdout=subprocess.PIPE,
+                                       stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                       env=env, start_new_session=True)
+        except OSError as e:
+            raise LaunchError(f"cannot start {r.spec.name}: {e}") from None
+        r.started, r.ready, r.next_start = time.monotonic(), False, None
+        r.reader = threading.Thread(target=self._pump, args=(r.spec.name, r.popen), daemon=True)
+        r.reader.start()
+        say("launch", f"started {r.spec.name} (pid {r.popen.pid}): {' '.join(r.spec.argv)}")
+
+    @staticmethod
+    def _pump(name: str, popen: subprocess.Popen) -> None:
+        for raw in iter(popen.stdout.readline, b""):
+            say(name, raw.decode("utf-8", "replace").rstrip("\n"))
+        popen.stdout.close()
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        self._events.put((key, alive))  # zenoh thread: only enqueue
+
+    def _drain_events(self) -> None:
+        while True:
+            try:
+                key, alive = self._events.get_nowait()
+            except queue.Empty:
+                return
+            (self._alive.add if alive else self._alive.discard)(key)
+            for r in self.procs:
+                if self.token(r.spec) == key:
+                    if alive and not r.ready:
+                        r.ready = True
+                        say("launch", f"{r.spec.name} ready")
+                    elif not alive and r.ready:
+                        r.ready = False
+                        say("launch", f"{r.spec.name} no longer alive")
+
+    def _connect(self, deadline: float, r: Running) -> None:
+        while self.bus is None:
+            try:
+                self.bus = ZenohBus.open(self.bus_cfg)
+            except QueryError as e:
+                if time.monotonic() > deadline or (r.popen and r.popen.poll() is not None):
+                    raise LaunchError(f"cannot reach the router {self.spec.connect}: {e}") from None
+                time.sleep(0.1)
+        # One watch per expected token (not alive/**): an ACL may grant only these keys.
+        self._watches = [self.bus.watch_alive(self.token(r.spec), self._on_alive)
+                         for r in self.procs if r.spec.ready == "token"]
+
+    def _wait_ready(self, r: Running, stop: threading.Event) -> None:
+        deadline = time.monotonic() + self.spec.ready_timeout_s
+        if self.bus is None:
+            self._connect(deadline, r)
+        if r.spec.ready == "none":
+            return
+        while not r.ready:
+            self._drain_events()
+            if r.ready or stop.is_set():
+                return
+            if r.popen.poll() is not None:
+                raise LaunchError(f"{r.spec.name} exited with code {r.popen.returncode} "
+                                  "before it was ready")
+            if time.monotonic() > deadline:
+                raise LaunchError(f"{r.spec.name} not ready (no token {self.token(r.spec)}) "
+                                  f"after {self.spec.ready_timeout_s:g} s")
+            time.sleep(0.02)
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self, stop: threading.Event | None = None) -> None:
+        """Start every process in order, each only once the previous is ready."""
+        stop = stop or threading.Event()
+        for r in self.procs:
+            if stop.is_set():
+                return
+            self._spawn(r)
+            self._wait_ready(r, stop)
+
+    def supervise(self, stop: threading.Event) -> None:
+        """Restart crashed processes until ``stop`` is set or every process has ended."""
+        first, largest = self.spec.backoff_s
+        while not stop.is_set():
+            self._drain_events()
+            now = time.monotonic()
+            for r in self.procs:
+                if r.next_start is not None and now >= r.next_start:
+                    self._spawn(r)
+                    continue
+                if r.popen is None or r.next_start is not None or r.popen.poll() is None:
+                    continue
+                code = r.popen.returncode
+                r.history.append(code)
+                again = r.spec.restart == "always" or (r.spec.restart == "on-failure"
+                                                       and code != 0)
+                if not again:
+                    say("launch", f"{r.spec.name} exited with code {code}")
+                    r.popen = None
+                    continue
+                if now - r.started > self.stable_s:
+                    r.restarts = 0
+                delay = min(largest, first * 2 ** r.restarts)
+                r.restarts += 1
+                r.next_start = now + delay
+                say("launch", f"{r.spec.name} exited with code {code}; restart "
+                    f"#{r.restarts} in {delay:g} s")
+            if all(r.popen is None and r.next_start is None for r in self.procs):
+                say("launch", "every process has ended")
+                return
+            stop.wait(0.05)
+
+    def stop(self) -> None:
+        """SIGTERM in reverse order (the router last), SIGKILL after the grace period."""
+        routers = [r for r in self.procs if r.spec.service == "router"]
+        others = [r for r in reversed(self.procs) if r not in routers]
+        self._terminate(others)
+        if self.bus is not None:
+            self._watches.clear()
+            self.bus.close()
+            self.bus = None
+        self._terminate(list(reversed(routers)))
+
+    def _terminate(self, procs: list[Running]) -> None:
+        live = [r for r in procs if r.popen is not None and r.popen.poll() is None]
+        for r in live:
+            r.popen.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + self.spec.grace_s
+        for r in live:
+            try:
+                r.popen.wait(max(0.0, deadline - time.monotonic()))
+                say("launch", f"{r.spec.name} stopped (code {r.popen.returncode})")
+            except subprocess.TimeoutExpired:
+                say("launch", f"{r.spec.name} ignored SIGTERM for {self.spec.grace_s:g} s; "
+                    "killing it")
+                os.killpg(r.popen.pid, signal.SIGKILL)
+                r.popen.wait()
+        for r in procs:
+            if r.reader is not None:
+                r.reader.join(2)
+            r.next_start = None
+
+    def __enter__(self) -> Launcher:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
