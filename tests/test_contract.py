@@ -161,3 +161,25 @@ def test_encode_refuses_unsupported_dtypes():
     msg.data["bad"] = np.array(["a"])
     with pytest.raises(ContractError, match="not allowed"):
         encode(msg)
+
+
+def test_model_params_and_belief_travel_through_the_contract():
+    params_mod = pytest.importorskip("shared.model.params")
+    from shared.contract.model_check import model_params, model_reply
+
+    p = params_mod.ModelParams(modalities=("v", "h"),
+                               phi=(np.full((3, 4), 0.25), np.full((3, 2), 0.5)),
+                               beta=np.array([0.45, 0.45, 0.1]), lam=2.0,
+                               weights=np.array([100.0, 50.0]), n_features=np.array([100, 50]))
+    reply = decode(encode(model_reply(m.header("r1", "inference/p0"), p, {"look": "v"})),
+                   m.ModelReply)
+    back = model_params(reply)
+    assert back.model_id == p.model_id and back.modalities == p.modalities
+    assert all(np.array_equal(a, b) for a, b in zip(back.phi, p.phi, strict=True))
+    assert reply.action_modality == {"look": "v"}
+    b = params_mod.Belief(posterior=np.array([0.7, 0.3]), particles=np.array([[0.6, 0.4]]),
+                          observed=("v",))
+    state = decode(encode(m.BeliefMsg(header=m.header("r1", "x"), model_id=p.model_id,
+                                      belief=m.BeliefState.from_belief(b))), m.BeliefMsg).belief
+    assert state.to_belief().observed == ("v",)
+    assert np.array_equal(state.to_belief().particles, b.particles)
