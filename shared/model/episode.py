@@ -13,6 +13,9 @@ Policies: "greedy" (argmax IG_m), "lazy_greedy" (same, stale gains as bounds),
 sequence of modalities (fixed order). An episode stops when nothing is left to observe, after
 ``budget`` actions, when no action fits the remaining ``time_budget``, or when the remaining
 divergence I(z; X^rest | X^O) falls below ``stop_threshold``.
+
+The per-step pieces (``recognize_step``, ``remaining_step``, ``EpisodePlanner.decide`` /
+``record``) are public: the distributed agent's services call exactly these.
 """
 
 from __future__ import annotations
@@ -85,81 +88,98 @@ def _check_policy(policy, modalities: tuple[str, ...], initial: Sequence[str]):
     return order
 
 
-def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[str],
-                policy: str | Sequence[str] = "greedy", seed: int = 0, n_samples: int = 1000,
-                budget: int | None = None, stop_threshold: float | None = None,
-                durations: Mapping[str, float] | None = None, time_budget: float | None = None,
-                recognize: Callable | None = None, recognize_kwargs: Mapping | None = None,
-                track_remaining: bool = True) -> EpisodeTrace:
-    """Observe `initial`, then choose, observe and re-recognise until a stopping condition.
-
-    `observe(m)` returns modality m's bag (counts, (V_m,)). `budget`: at most this many actions
-    after the initial ones (the paper's L). `durations` (seconds per modality) is needed by
-    "cost_aware" and by `time_budget`. `recognize(params, observation, n_samples=, seed=, ...)`
-    defaults to ``shared.model.recognition.recognize``.
-    """
+def recognize_step(params, observation: Mapping[str, np.ndarray], seed: int, step: int,
+                   n_samples: int = 1000, recognize: Callable | None = None,
+                   recognize_kwargs: Mapping | None = None):
+    """The belief after step `step` (0: the initial modalities) of the episode seeded `seed`."""
     if recognize is None:
         from shared.model.recognition import recognize
-    mods = tuple(params.modalities)
-    initial = tuple(initial)
-    unknown = [m for m in initial if m not in mods]
-    if unknown or len(set(initial)) != len(initial):
-        raise ValueError(f"initial: distinct modalities of the model needed, offending "
-                         f"{unknown or initial}")
-    policy = _check_policy(policy, mods, initial)
-    if budget is not None and (not isinstance(budget, int) or budget < 0):
-        raise ValueError(f"budget must be an int >= 0, got {budget!r}")
-    if (policy == "cost_aware" or time_budget is not None) and durations is None:
-        raise ValueError("durations are required for policy 'cost_aware' and for time_budget")
-    if time_budget is not None and not (math.isfinite(time_budget) and time_budget >= 0):
-        raise ValueError(f"time_budget must be a finite number >= 0, got {time_budget}")
-    if durations is not None:
-        for m in mods:
-            d = durations.get(m)
-            if m not in initial and (d is None or not math.isfinite(d) or d <= 0):
-                raise ValueError(f"durations[{m!r}] must be a positive number of seconds")
-    track = track_remaining or stop_threshold is not None
-    kwargs = dict(recognize_kwargs or {})
+    return recognize(params, observation, n_samples=n_samples,
+                     seed=derive_seed(seed, step, "recognize"), **dict(recognize_kwargs or {}))
 
-    def recog(obs, step):
-        return recognize(params, obs, n_samples=n_samples,
-                         seed=derive_seed(seed, step, "recognize"), **kwargs)
 
-    def remaining(belief, observed, step):
-        if not track:
-            return None
-        return remaining_divergence(belief, params, derive_seed(seed, step, "remaining"),
-                                    observed=observed)
+def remaining_step(params, belief, seed: int, step: int,
+                   observed: Sequence[str] | None = None) -> GainEstimate:
+    """Remaining divergence of the belief after step `step` of the episode seeded `seed`."""
+    return remaining_divergence(belief, params, derive_seed(seed, step, "remaining"),
+                                observed=observed)
 
-    observation = {m: observe(m) for m in initial}
-    observed = list(initial)
-    belief = recog(observation, 0)
-    initial_posterior = belief.posterior
-    rem = initial_rem = remaining(belief, observed, 0)
-    lazy = LazyGreedy()
-    steps: list[EpisodeStep] = []
-    elapsed = 0.0
-    stopped = "all_observed"
-    while True:
-        step = len(steps) + 1
-        cands = [m for m in mods if m not in observed]
+
+@dataclass(frozen=True)
+class StepDecision:
+    step: int                          # the step this decision is for (1, 2, ...)
+    modality: str | None               # None: stop (see `stopped`)
+    gains: dict[str, GainEstimate]
+    n_ig_evaluations: int
+    stopped: str = ""                  # why it stopped (EpisodeTrace.stopped), "" otherwise
+
+
+class EpisodePlanner:
+    """The decision state of one episode: what is observed, lazy-greedy bounds, elapsed time.
+
+    ``decide(belief, remaining)`` returns the decision of the next step; ``record(m)`` notes
+    that m was observed. ``run_episode`` is a loop over these; a planner service calls the
+    same methods, so both take identical decisions for the same seed.
+    """
+
+    def __init__(self, params, initial: Sequence[str], policy: str | Sequence[str] = "greedy",
+                 seed: int = 0, budget: int | None = None, stop_threshold: float | None = None,
+                 durations: Mapping[str, float] | None = None,
+                 time_budget: float | None = None) -> None:
+        mods = tuple(params.modalities)
+        initial = tuple(initial)
+        unknown = [m for m in initial if m not in mods]
+        if unknown or len(set(initial)) != len(initial):
+            raise ValueError(f"initial: distinct modalities of the model needed, offending "
+                             f"{unknown or initial}")
+        policy = _check_policy(policy, mods, initial)
+        if budget is not None and (not isinstance(budget, int) or budget < 0):
+            raise ValueError(f"budget must be an int >= 0, got {budget!r}")
+        if (policy == "cost_aware" or time_budget is not None) and durations is None:
+            raise ValueError("durations are required for policy 'cost_aware' and for time_budget")
+        if time_budget is not None and not (math.isfinite(time_budget) and time_budget >= 0):
+            raise ValueError(f"time_budget must be a finite number >= 0, got {time_budget}")
+        if durations is not None:
+            for m in mods:
+                d = durations.get(m)
+                if m not in initial and (d is None or not math.isfinite(d) or d <= 0):
+                    raise ValueError(f"durations[{m!r}] must be a positive number of seconds")
+        self.params, self.modalities, self.initial = params, mods, initial
+        self.policy, self.seed, self.budget = policy, int(seed), budget
+        self.stop_threshold, self.durations, self.time_budget = stop_threshold, durations, \
+            time_budget
+        self.observed: list[str] = list(initial)
+        self.n_steps = 0
+        self.elapsed = 0.0
+        self.lazy = LazyGreedy()
+
+    @property
+    def step(self) -> int:
+        """The step the next decision is for."""
+        return self.n_steps + 1
+
+    def _stop(self, reason: str) -> StepDecision:
+        return StepDecision(self.step, None, {}, 0, reason)
+
+    def decide(self, belief, remaining: GainEstimate | None) -> StepDecision:
+        """The next step's choice given the current belief and its remaining divergence."""
+        params, policy, seed, step = self.params, self.policy, self.seed, self.step
+        observed, durations, time_budget = self.observed, self.durations, self.time_budget
+        cands = [m for m in self.modalities if m not in observed]
         if isinstance(policy, tuple):
             cands = [m for m in policy if m not in observed][:1]
         if not cands:
-            stopped = "all_observed" if len(observed) == len(mods) else "budget"
-            break
-        if budget is not None and len(steps) >= budget:
-            stopped = "budget"
-            break
-        if stop_threshold is not None and should_stop(rem, stop_threshold):
-            stopped = "threshold"
-            break
-        left = math.inf if time_budget is None else time_budget - elapsed
+            return self._stop("all_observed" if len(observed) == len(self.modalities)
+                              else "budget")
+        if self.budget is not None and self.n_steps >= self.budget:
+            return self._stop("budget")
+        if self.stop_threshold is not None and should_stop(remaining, self.stop_threshold):
+            return self._stop("threshold")
+        left = math.inf if time_budget is None else time_budget - self.elapsed
         if time_budget is not None:
             cands = [m for m in cands if durations[m] <= left + 1e-9]
             if not cands:
-                stopped = "time_budget"
-                break
+                return self._stop("time_budget")
         gseed = derive_seed(seed, step, "gains")
         gains: dict[str, GainEstimate] = {}
         n_evals = 0
@@ -167,8 +187,8 @@ def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[
             gains = information_gains(belief, params, cands, gseed)
             chosen, n_evals = greedy_choice(gains), len(cands)
         elif policy == "lazy_greedy":
-            choice = lazy.step(cands, lambda m, b=belief, s=gseed:
-                               information_gains(b, params, [m], s)[m])
+            choice = self.lazy.step(cands, lambda m, b=belief, s=gseed:
+                                    information_gains(b, params, [m], s)[m])
             chosen, gains, n_evals = choice.modality, choice.gains, choice.n_evaluations
         elif policy == "random":
             rng = np.random.default_rng(derive_seed(seed, step, "random"))
@@ -186,17 +206,63 @@ def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[
             gains = {seq[0]: g for seq, g in memo.items() if len(seq) == 1}
             n_evals = len(memo)
             if not plan.order:
-                stopped = "no_gain"
-                break
+                return StepDecision(step, None, gains, n_evals, "no_gain")
             chosen = plan.order[0]
         else:
             chosen = cands[0]
+        return StepDecision(step, chosen, gains, n_evals)
+
+    def record(self, modality: str) -> None:
+        """Modality `modality` was observed at step ``self.step``."""
+        if modality not in self.modalities or modality in self.observed:
+            raise ValueError(f"record: {modality!r} is not an unobserved modality of the model")
+        self.observed.append(modality)
+        self.n_steps += 1
+        if self.durations is not None:
+            self.elapsed += float(self.durations[modality])
+
+
+def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[str],
+                policy: str | Sequence[str] = "greedy", seed: int = 0, n_samples: int = 1000,
+                budget: int | None = None, stop_threshold: float | None = None,
+                durations: Mapping[str, float] | None = None, time_budget: float | None = None,
+                recognize: Callable | None = None, recognize_kwargs: Mapping | None = None,
+                track_remaining: bool = True) -> EpisodeTrace:
+    """Observe `initial`, then choose, observe and re-recognise until a stopping condition.
+
+    `observe(m)` returns modality m's bag (counts, (V_m,)). `budget`: at most this many actions
+    after the initial ones (the paper's L). `durations` (seconds per modality) is needed by
+    "cost_aware" and by `time_budget`. `recognize(params, observation, n_samples=, seed=, ...)`
+    defaults to ``shared.model.recognition.recognize``.
+    """
+    planner = EpisodePlanner(params, initial, policy, seed, budget, stop_threshold, durations,
+                             time_budget)
+    initial = planner.initial
+    track = track_remaining or stop_threshold is not None
+
+    def recog(obs, step):
+        return recognize_step(params, obs, seed, step, n_samples, recognize, recognize_kwargs)
+
+    def remaining(belief, observed, step):
+        return remaining_step(params, belief, seed, step, observed) if track else None
+
+    observation = {m: observe(m) for m in initial}
+    belief = recog(observation, 0)
+    initial_posterior = belief.posterior
+    rem = initial_rem = remaining(belief, planner.observed, 0)
+    steps: list[EpisodeStep] = []
+    while True:
+        decision = planner.decide(belief, rem)
+        if decision.modality is None:
+            stopped = decision.stopped
+            break
+        step, chosen = decision.step, decision.modality
         observation[chosen] = observe(chosen)
-        observed.append(chosen)
-        if durations is not None:
-            elapsed += float(durations[chosen])
+        planner.record(chosen)
         belief = recog(observation, step)
-        rem = remaining(belief, observed, step)
-        steps.append(EpisodeStep(step, chosen, gains, belief.posterior, n_evals, rem, elapsed))
+        rem = remaining(belief, planner.observed, step)
+        steps.append(EpisodeStep(step, chosen, decision.gains, belief.posterior,
+                                 decision.n_ig_evaluations, rem, planner.elapsed))
+    policy = planner.policy
     return EpisodeTrace(policy if isinstance(policy, str) else "fixed", int(seed), initial,
                         initial_posterior, initial_rem, tuple(steps), belief, stopped)

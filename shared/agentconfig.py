@@ -1,0 +1,95 @@
+"""Configuration of the agent's services (sim driver, features, inference, planner).
+
+Every agent service reads the same ``AgentConfig``, so one TOML file (``deploy/config/*.toml``)
+and one list of ``--set`` overrides serve them all; each service uses only its sections.
+
+    [model]    dir = "<saguri train --out>"     # params.npz (+ codebooks.npz for raw worlds)
+    [world]    kind = "dataset" | "synthetic" | "mujoco", data, split, synthetic_seed
+    [episode]  seed, objects, initial, max_actions, repeat, wait_for, decision_timeout_s
+    [inference] n_samples, n_burnin
+    [planner]  policy, budget, stop_threshold, time_budget, n_samples, model_source
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from shared.config import ConfigError, ServiceConfig
+
+WORLDS = ("dataset", "synthetic", "mujoco")
+PARAMS_FILE = "params.npz"
+CODEBOOKS_FILE = "codebooks.npz"
+
+
+@dataclass
+class ModelConfig:
+    dir: str = ""  # directory written by `saguri train` (params.npz, codebooks.npz)
+    params: str = ""  # explicit ModelParams file (overrides dir/params.npz)
+    codebooks: str = ""  # explicit codebooks file (overrides dir/codebooks.npz)
+
+    def params_path(self) -> Path:
+        if self.params:
+            return Path(self.params)
+        if not self.dir:
+            raise ConfigError("model.dir (or model.params): no trained model given; run "
+                              "`saguri train --out DIR` and pass --set model.dir=DIR")
+        return Path(self.dir) / PARAMS_FILE
+
+    def codebooks_path(self) -> Path | None:
+        if self.codebooks:
+            return Path(self.codebooks)
+        if self.dir and (Path(self.dir) / CODEBOOKS_FILE).is_file():
+            return Path(self.dir) / CODEBOOKS_FILE
+        return None
+
+
+@dataclass
+class WorldConfig:
+    kind: str = "dataset"  # dataset | synthetic | mujoco
+    data: str = ""  # dataset directory ("" -> $SAGURI_DATA or the paper's data)
+    split: str = ""  # "" -> test (dataset, synthetic) or novel (mujoco)
+    synthetic_seed: int = 0  # generator seed of the synthetic world
+
+
+@dataclass
+class EpisodeConfig:
+    seed: int = 0  # base seed; episode i's seed = derive_seed(seed, "episode", i, object_id)
+    objects: list[str] = field(default_factory=list)  # [] -> every object of the split
+    initial: list[str] = field(default_factory=lambda: ["look"])  # actions before planning
+    max_actions: int = 0  # safety cap on actions after the initial ones (0: no cap)
+    repeat: int = 1  # passes over the object list (0: forever)
+    wait_for: list[str] = field(default_factory=lambda: ["features", "inference", "planner"])
+    decision_timeout_s: float = 30.0  # end an episode ("timeout") if no decision comes
+
+
+@dataclass
+class InferenceConfig:
+    n_samples: int = 1000  # posterior samples K of recognition
+    n_burnin: int = 50
+
+
+@dataclass
+class PlannerConfig:
+    policy: str = "greedy"  # greedy | lazy_greedy | cost_aware | random
+    budget: int = -1  # at most this many actions after the initial ones (-1: no limit)
+    stop_threshold: float = -1.0  # stop when the remaining divergence < this (nats; -1: off)
+    time_budget: float = -1.0  # seconds of actions after the initial ones (-1: no limit)
+    n_samples: int = 1000  # recognition samples for plan queries carrying bags
+    n_burnin: int = 50
+    model_source: str = "auto"  # auto (file if model.dir/params set, else query) | file | query
+    model_timeout_s: float = 60.0  # how long to keep asking inference for the model
+
+
+@dataclass
+class AgentConfig(ServiceConfig):
+    model: ModelConfig = field(default_factory=ModelConfig)
+    world: WorldConfig = field(default_factory=WorldConfig)
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+    inference: InferenceConfig = field(default_factory=InferenceConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+
+def optional(value: float | int) -> float | int | None:
+    """-1 style "off" values of the config -> None."""
+    return None if value < 0 else value
