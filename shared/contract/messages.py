@@ -89,6 +89,7 @@ class EpisodeEvent(Message, tag="episode_event"):
     reason: str = ""  # why an episode ended: "stop", "budget", "exhausted", ...
     action_modality: dict[str, str] = {}  # the world's actions -> modality they sense
     action_duration: dict[str, float] = {}  # seconds each action takes
+    initial: list[str] = []  # actions performed at step 0, before the first decision
 
     def __post_init__(self):
         v.name("object_id", self.object_id)
