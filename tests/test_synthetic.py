@@ -36,6 +36,9 @@ def test_confusing_object_mixes_two_categories(data):
     assert data.mixtures[j, a] == 0.5 and data.mixtures[j, b] == 0.5
     others = np.delete(data.mixtures, j, axis=0)
     assert np.all(others.max(axis=1) == 1.0)  # every other object is pure
+    assert data.training_mixtures[j, a] == 1.0  # pure in training by default
+    both = generate_synthetic(seed=3, confusing_in_training=True)
+    assert both.training_mixtures[j, a] == 0.5 and both.training_mixtures[j, b] == 0.5
     separating = sum(data.groups[m][a] != data.groups[m][b] for m in data.modalities)
     assert separating >= 2
 

@@ -20,6 +20,14 @@ category c). One object (the last object of a randomly chosen type a) deliberate
 categories: pi_j = 0.5 e_a + 0.5 e_b, with b drawn among the categories separated from a in at
 least `min_separating` modalities. Counts: X^m_j ~ Multinomial(n_tokens, pi_j @ phi^m).
 
+The two-category object is a mixture in its test draw only; in training it is a pure object of
+type a (``confusing_in_training=False``, the default). Reason: a per-token 50/50 mixture has,
+per modality, the same likelihood as one category with the mixed word distribution, and the
+object-level Polya urn charges about n log 2 nats for splitting n features evenly between two
+categories, so a model trained on the mixture gives it a category of its own (observed with our
+MHDP: 0.95 of its mass on a dedicated category) and the "belongs to two known categories" test
+would be moot. With True, the training draw is the mixture too.
+
 Everything is drawn from one numpy Generator seeded with `seed`: same seed, same data.
 """
 
@@ -42,7 +50,8 @@ class SyntheticData:
     categories: np.ndarray            # (J,) int64 object type = main category, 0-based
     phi: dict[str, np.ndarray]        # m -> (C, V) true word distribution of each category
     groups: dict[str, np.ndarray]     # m -> (C,) group of each category (same group = same phi)
-    mixtures: np.ndarray              # (J, C) true category mixture pi_j of each object
+    mixtures: np.ndarray              # (J, C) true category mixture pi_j of each test draw
+    training_mixtures: np.ndarray     # (J, C) the same for the training draw
     confusing_object: int             # 0-based row of the two-category object (object id + 1)
     confusing_categories: tuple[int, int]
     seed: int
@@ -77,7 +86,8 @@ def generate_synthetic(seed: int = 0, n_types: int = 21, objects_per_type: int =
                        n_modalities: int = 20, n_bins: int = 25, n_tokens: int = 200,
                        min_groups: int = 2, max_groups: int = 8,
                        phi_concentration: float = 0.5, min_separating: int = 2,
-                       confusing: bool = True) -> SyntheticData:
+                       confusing: bool = True, confusing_in_training: bool = False
+                       ) -> SyntheticData:
     """Draw a synthetic experiment-2 dataset (see the module docstring for the process)."""
     seed = _check_int("seed", seed, 0)
     n_types = _check_int("n_types", n_types, 2)
@@ -115,14 +125,18 @@ def generate_synthetic(seed: int = 0, n_types: int = 21, objects_per_type: int =
         mixtures[conf, [a, b]] = 0.5
         pair = (a, b)
 
-    def draw() -> dict[str, np.ndarray]:
-        return {m: np.stack([rng.multinomial(n_tokens, mixtures[j] @ phi[m])
+    train_mix = mixtures.copy()
+    if confusing and not confusing_in_training:
+        train_mix[conf] = np.eye(n_types)[pair[0]]
+
+    def draw(mix) -> dict[str, np.ndarray]:
+        return {m: np.stack([rng.multinomial(n_tokens, mix[j] @ phi[m])
                              for j in range(len(categories))]).astype(np.int64) for m in mods}
 
-    training = draw()
-    test = draw()
+    training = draw(train_mix)
+    test = draw(mixtures)
     return SyntheticData(mods, training, test, categories,
-                         phi, {m: groups[i] for i, m in enumerate(mods)}, mixtures,
+                         phi, {m: groups[i] for i, m in enumerate(mods)}, mixtures, train_mix,
                          conf, pair, seed)
 
 
