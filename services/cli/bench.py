@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib
 
 BENCHES = {
+    "sim": "services.bench.sim",
     # name: module
 }
 

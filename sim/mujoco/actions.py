@@ -55,16 +55,14 @@ def _close_force(t: float) -> float:
 
 
 def _impulses(sc, out: np.ndarray, k: int) -> None:
-    """Store this step's normal impulses (N s) of striker/bell contacts in out[k] (per source)."""
-    d = sc.data
-    n = d.ncon
-    if n == 0:
-        return
-    src = sc.source_of_geom[d.contact.geom[:n]].max(axis=1)
-    hit = src >= 0
-    if hit.any():
-        f = d.efc_force[d.contact.efc_address[:n][hit]]
-        out[k] = np.bincount(src[hit], weights=np.abs(f), minlength=out.shape[1]) * sc.dt
+    """Store this step's contact forces of the striker and bells (sensor block) in out[k]."""
+    out[k] = sc.data.sensordata[sc.contact_adr:sc.contact_adr + out.shape[1]]
+
+
+def _to_impulses(sc, forces: np.ndarray) -> np.ndarray:
+    """(n_steps, 3 * n_sources) forces -> (n_steps, n_sources) impulses (N s) per step."""
+    n = forces.shape[0]
+    return np.linalg.norm(forces.reshape(n, -1, 3), axis=2) * sc.dt
 
 
 def _events(series: np.ndarray, dt: float, threshold: float = 1e-6):
@@ -119,8 +117,9 @@ def grasp(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     return {"time": rec[:, 0].copy(), "finger_pos": pos, "finger_force": np.maximum(force, 0.0)}
 
 
-def _sound(sc, series: np.ndarray, n_samples: int, rng: np.random.Generator) -> np.ndarray:
+def _sound(sc, forces: np.ndarray, n_samples: int, rng: np.random.Generator) -> np.ndarray:
     dt = sc.model.opt.timestep
+    series = _to_impulses(sc, forces)
     t_h, j_h = _events(series[:, 0], dt)
     bell_times, bell_imp = [], []
     for b in range(1, series.shape[1]):
@@ -143,12 +142,12 @@ def hit(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     d.qpos[sc.striker_q] = (d.qpos[sc.free_adr[0]] - gap) - STRIKER_X0
     d.qvel[sc.striker_v] = rng.uniform(0.9, 1.1)
     n_steps = int(round(DURATIONS["hit"] / m.opt.timestep))
-    series = np.zeros((n_steps, sc.n_sources))
+    series = np.zeros((n_steps, 3 * sc.n_sources))
     retracting = False
     for k in range(n_steps):
         mujoco.mj_step(m, d)
         _impulses(sc, series, k)
-        if not retracting and k > 0 and series[k - 1, 0] > 0 and series[k, 0] == 0:
+        if not retracting and k > 0 and series[k - 1, 0] != 0 and not np.any(series[k, :3]):
             d.qvel[sc.striker_v] = -0.5       # the striker pulls back after the impact
             retracting = True
     n_samples = int(DURATIONS["hit"] * audio.SAMPLE_RATE)
@@ -171,7 +170,7 @@ def shake(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     hand[:, 2] += lift + osc
     force = np.where(t < 0.15, 1.5, 8.0)
     weld_step = int(round(0.3 / m.opt.timestep))
-    series = np.zeros((n_steps, sc.n_sources))
+    series = np.zeros((n_steps, 3 * sc.n_sources))
     listen = sc.spec.n_bells > 0
     for k in range(n_steps):
         if k == weld_step:
@@ -181,7 +180,7 @@ def shake(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
         mujoco.mj_step(m, d)
         if listen:
             _impulses(sc, series, k)
-    series[:, 0] = 0.0   # the striker is parked; only bells sound here
+    series[:, :3] = 0.0   # the striker is parked; only bells sound here
     n_samples = int(DURATIONS["shake"] * audio.SAMPLE_RATE)
     return {"audio": _sound(sc, series, n_samples, rng),
             "sample_rate": np.array(audio.SAMPLE_RATE, dtype=np.int64)}

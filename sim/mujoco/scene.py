@@ -10,9 +10,9 @@ Cameras `view0..3` look at the object from four azimuths and elevations.
 
 Collision groups (contype / conaffinity bits): 1 table, 2 striker, 4 fingers, 8 bells; the
 object collides with all of them, bells only with the object and each other, so fingers and
-striker never touch the table. Bells and striker have condim 1 (frictionless, normal force in
-one constraint row) and a higher priority, which makes their impacts easy to read from
-`efc_force`.
+striker never touch the table. Bells and striker have condim 1 (frictionless: their contact
+forces are normal forces) and a higher priority; contact sensors `c_hammer`, `c_bell<b>` give
+their net contact force every step.
 """
 
 from __future__ import annotations
@@ -129,6 +129,13 @@ def _cameras() -> list[str]:
     return out
 
 
+def _contact_sensors(spec: ObjectSpec) -> str:
+    """Net contact force (N, world frame) on the hammer and on each bell, in that order."""
+    names = ["hammer"] + [f"bell{b}" for b in range(spec.n_bells)]
+    return "\n    ".join(f'<contact name="c_{n}" geom1="{n}" data="force" reduce="netforce"/>'
+                          for n in names)
+
+
 def build_mjcf(spec: ObjectSpec) -> str:
     """The full MJCF text of the scene holding `spec`."""
     z0 = spec.radius if spec.shape == "ball" else 0.0
@@ -181,6 +188,7 @@ def build_mjcf(spec: ObjectSpec) -> str:
   <sensor>
     <jointpos name="finger_l" joint="finger_l"/><jointpos name="finger_r" joint="finger_r"/>
     <touch name="touch_l" site="touch_l"/><touch name="touch_r" site="touch_r"/>
+    {_contact_sensors(spec)}
   </sensor>
   <!-- grasp height {gz:.4f} m -->
 </mujoco>

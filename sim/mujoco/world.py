@@ -39,10 +39,7 @@ class Scene:
         self.touch_l = m.sensor("touch_l").adr[0]
         self.touch_r = m.sensor("touch_r").adr[0]
         self.n_sources = 1 + spec.n_bells
-        self.source_of_geom = np.full(m.ngeom, -1, dtype=np.int64)
-        self.source_of_geom[m.geom("hammer").id] = 0
-        for b in range(spec.n_bells):
-            self.source_of_geom[m.geom(f"bell{b}").id] = 1 + b
+        self.contact_adr = int(m.sensor("c_hammer").adr[0])
         self.object_body = m.body("object").id
         self.hand_body = m.body("hand").id
         self.light0 = m.light_diffuse.copy()
