@@ -48,7 +48,7 @@ def test_world_protocol_and_splits(world):
 def test_scene_loads(world):
     sc = world.scene("object15")
     assert sc.model.nbody == 1 + 1 + 5 + 3 + 1   # world, object, 5 bells, hand+2 fingers, striker
-    assert len(sc.cameras) == 4 and sc.model.nsensor == 4
+    assert len(sc.cameras) == 4 and sc.model.nsensor == 4 + 1 + 5   # fingers + contacts
 
 
 def test_look_shapes(world):
