@@ -198,3 +198,24 @@ def test_unknown_modality_and_bad_params_rejected():
         remaining_divergence(SimpleNamespace(particles=w, observed=("zz",)), params, seed=0)
     with pytest.raises(ValueError, match="too many outcomes"):
         exact_information_gain(w, phis[0], 400, max_outcomes=1000)
+
+
+def _reference(particles, phi, n, seed):
+    """Plain float64 numpy eq. (3) on the same hypothetical observations."""
+    from scipy.special import logsumexp
+
+    from shared.model.infogain import _draw_counts, _mixture, _uniforms
+
+    p = _mixture(particles, phi)
+    counts = _draw_counts(p, _uniforms(seed, 0, len(particles), n), n).astype(np.float64)
+    loglik = counts @ np.log(np.maximum(p, 1e-30)).T
+    terms = np.diag(loglik) - (logsumexp(loglik, axis=1) - np.log(len(particles)))
+    return terms.mean()
+
+
+@pytest.mark.parametrize("repeat", [1, 40])  # distinct particles / repeated (deduplicated)
+def test_kernel_matches_float64_reference(repeat):
+    w, phis = _model(8, 1000 // repeat, 6, 5, 1, a_w=0.5)
+    parts = np.repeat(w, repeat, axis=0)
+    got = information_gain(parts, phis[0], 7, seed=4).value
+    assert got == pytest.approx(_reference(parts, phis[0], 7, 4), abs=2e-5)

@@ -142,15 +142,14 @@ def _sum_exp(row, mx, tmp, bits):
 
 
 @njit(cache=True, fastmath=True)
-def _eq3_terms(counts, logp_t, out):
-    """out[i] = L[i, i] - log mean_j exp L[i, j] with L = counts @ logp_t, one row at a time
-    (the (K, K) matrix is never stored; each row stays in L1)."""
+def _eq3_terms(counts, logp_t, log_mult, own, log_k, out):
+    """out[i] = L[i, own[i]] - log((1/K) sum_u mult_u exp L[i, u]) with L = counts @ logp_t,
+    u over the distinct particles (multiplicity mult_u), one row at a time in L1."""
     k, v = counts.shape
     kk = logp_t.shape[1]
     row = np.empty(kk, dtype=np.float32)
     tmp = np.empty(kk, dtype=np.float32)
     bits = np.empty(kk, dtype=np.int32)
-    log_k = math.log(kk)
     for i in range(k):
         row[:] = 0.0
         for a in range(v):
@@ -158,11 +157,14 @@ def _eq3_terms(counts, logp_t, out):
             if c != 0.0:
                 for j in range(kk):
                     row[j] += c * logp_t[a, j]
+        own_ll = row[own[i]]
+        for j in range(kk):
+            row[j] += log_mult[j]
         mx = row[0]
         for j in range(1, kk):
             mx = max(mx, row[j])
         s = _sum_exp(row, mx, tmp, bits)
-        out[i] = row[i] - (mx + math.log(s) - log_k)
+        out[i] = own_ll - (mx + math.log(s) - log_k)
 
 
 @njit(cache=True, fastmath=True)
@@ -189,17 +191,24 @@ def _draw_counts(p: np.ndarray, u: np.ndarray, n: int) -> np.ndarray:
 def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
                 seed: int, u0: np.ndarray | None = None) -> GainEstimate:
     k = particles.shape[0]
+    # Recognition particles repeat (integer table counts): the denominator only needs each
+    # distinct particle once, weighted by its multiplicity (the same estimate, less work).
+    uniq, own, mult = np.unique(particles, axis=0, return_inverse=True, return_counts=True)
+    if len(uniq) == 1:
+        return GainEstimate(0.0, 0.0)  # one state: nothing to learn (exactly, not up to rounding)
+    if len(uniq) > 0.8 * k:
+        uniq, own, mult = particles, np.arange(k), np.ones(k, dtype=np.int64)
     counts, logps = [], []
     for slot, (phi, n) in enumerate(zip(phis, ns, strict=True)):
-        p = _mixture(particles, phi)
         u = u0 if slot == 0 and u0 is not None else _uniforms(seed, slot, k, n)
-        counts.append(_draw_counts(p, u, n))
-        logps.append(np.log(np.maximum(p, _LOG_FLOOR)).T.astype(np.float32))
+        counts.append(_draw_counts(_mixture(particles, phi), u, n))
+        logps.append(np.log(np.maximum(_mixture(uniq, phi), _LOG_FLOOR)).T.astype(np.float32))
     # log-likelihoods add over modalities: stack the codebooks of a joint observation
     c = counts[0] if len(counts) == 1 else np.hstack(counts)
     lp = np.ascontiguousarray(logps[0] if len(logps) == 1 else np.vstack(logps))
     terms = np.empty(k)
-    _eq3_terms(c, lp, terms)
+    _eq3_terms(c, lp, np.log(mult).astype(np.float32), own.ravel().astype(np.int64),
+               math.log(k), terms)
     stderr = float(terms.std(ddof=1) / math.sqrt(k)) if k > 1 else float("inf")
     return GainEstimate(float(terms.mean()), stderr)
 
