@@ -1,0 +1,303 @@
+"""numba kernels of the multimodal HDP direct-assignment Gibbs sampler (training).
+
+Tokens are flat arrays sorted by object: `tok_mod[i]` (modality), `tok_w[i]` (word index in
+the concatenated vocabulary of all modalities); object j owns tokens obj_start[j]:obj_start[j+1].
+Category slots 0..Kc-1; `act[:nact]` lists the live ones; `beta[k]` their global weights and
+`beta_u[0]` the mass of all not-yet-used categories. See `shared.model.mhdp` for the model.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from shared.model.concentration import resample_gamma, resample_lambda
+from shared.model.fastrng import new_state, uniform
+
+
+@njit(cache=True)
+def _sample(p: np.ndarray, n: int, rs: np.ndarray) -> int:
+    total = 0.0
+    for i in range(n):
+        total += p[i]
+    u = uniform(rs) * total
+    acc = 0.0
+    for i in range(n):
+        acc += p[i]
+        if u < acc:
+            return i
+    return n - 1
+
+
+@njit(cache=True)
+def _sample_log(lp: np.ndarray, n: int, rs: np.ndarray) -> int:
+    mx = lp[0]
+    for i in range(1, n):
+        mx = max(mx, lp[i])
+    for i in range(n):
+        lp[i] = math.exp(lp[i] - mx)
+    return _sample(lp, n, rs)
+
+
+@njit(cache=True)
+def _new_slot(state_nk, act, nact, beta, beta_u, gamma):
+    """Open a category: the first free slot takes a Beta(1, gamma) share of beta_u."""
+    slot = 0
+    while state_nk[slot] > 0 or beta[slot] > 0:
+        slot += 1
+    b = np.random.beta(1.0, gamma)
+    beta[slot] = b * beta_u[0]
+    beta_u[0] -= beta[slot]
+    act[nact] = slot
+    return slot
+
+
+@njit(cache=True)
+def _kill(k, act, nact, beta, beta_u):
+    beta_u[0] += beta[k]
+    beta[k] = 0.0
+    for a in range(nact):
+        if act[a] == k:
+            act[a] = act[nact - 1]
+            break
+    return nact - 1
+
+
+@njit(cache=True)
+def _move(i, j, m, w, k, sign, z, n_jk, n_kw, n_km, n_k, inv, vsz, alpha):
+    z[i] = k
+    n_jk[j, k] += sign
+    n_kw[k, w] += sign
+    n_km[k, m] += sign
+    n_k[k] += sign
+    inv[k, m] = 1.0 / (n_km[k, m] + vsz[m] * alpha[m])
+
+
+@njit(cache=True)
+def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_kw, n_km, n_k, inv, act, nact,
+                beta, beta_u, lam, gamma, vsz, alpha, p, rs):
+    """One pass over all tokens: p(k) ∝ (n_jk + lam beta_k) f^m_k(w); new ∝ lam beta_u / V^m.
+    Returns the new number of live categories (-1 if the slot capacity was exhausted)."""
+    kc = beta.size
+    for i in range(tok_w.size):
+        j, m, w, k = tok_obj[i], tok_mod[i], tok_w[i], z[i]
+        _move(i, j, m, w, k, -1, z, n_jk, n_kw, n_km, n_k, inv, vsz, alpha)
+        if n_k[k] == 0:
+            nact = _kill(k, act, nact, beta, beta_u)
+        am = alpha[m]
+        for a in range(nact):
+            kk = act[a]
+            p[a] = (n_jk[j, kk] + lam * beta[kk]) * (n_kw[kk, w] + am) * inv[kk, m]
+        p[nact] = lam * beta_u[0] / vsz[m] if nact < kc else 0.0
+        a = _sample(p, nact + 1, rs)
+        if a == nact:
+            if nact >= kc:
+                return -1
+            k = _new_slot(n_k, act, nact, beta, beta_u, gamma)
+            nact += 1
+        else:
+            k = act[a]
+        _move(i, j, m, w, k, 1, z, n_jk, n_kw, n_km, n_k, inv, vsz, alpha)
+    return nact
+
+
+@njit(cache=True)
+def _block_loglik(k, words, cnt, n_words, cnt_m, n_kw, n_km, tok_modw, vsz, alpha):
+    ll = 0.0
+    for t in range(n_words):
+        w = words[t]
+        a = alpha[tok_modw[w]]
+        ll += math.lgamma(n_kw[k, w] + a + cnt[w]) - math.lgamma(n_kw[k, w] + a)
+    for m in range(vsz.size):
+        if cnt_m[m] > 0:
+            d = n_km[k, m] + vsz[m] * alpha[m]
+            ll -= math.lgamma(d + cnt_m[m]) - math.lgamma(d)
+    return ll
+
+
+@njit(cache=True)
+def block_sweep(obj_start, tok_obj, tok_mod, tok_w, word_mod, z, n_jk, n_kw, n_km, n_k, inv,
+                act, nact, beta, beta_u, lam, gamma, vsz, alpha, lp, cand, cnt, words, rs):
+    """Relabel all of object j's features of category k at once (the CRF dish step for the
+    union of j's tables serving k): among k, the live categories j does not use, and a fresh
+    one, with weight Γ(lam β + n)/Γ(lam β) times the Dirichlet-multinomial of the block."""
+    kc = beta.size
+    n_mod = vsz.size
+    cnt_m = np.zeros(n_mod, np.int64)
+    used = np.empty(kc, np.int64)
+    for j in range(obj_start.size - 1):
+        nu = 0
+        for a in range(nact):
+            if n_jk[j, act[a]] > 0:
+                used[nu] = act[a]
+                nu += 1
+        for u in range(nu):
+            k = used[u]
+            n_blk = n_jk[j, k]
+            n_words = 0
+            cnt_m[:] = 0
+            for i in range(obj_start[j], obj_start[j + 1]):
+                if z[i] == k:
+                    w = tok_w[i]
+                    if cnt[w] == 0:
+                        words[n_words] = w
+                        n_words += 1
+                    cnt[w] += 1
+                    cnt_m[tok_mod[i]] += 1
+                    _move(i, j, tok_mod[i], w, k, -1, z, n_jk, n_kw, n_km, n_k, inv, vsz, alpha)
+            nc = 0
+            for a in range(nact):
+                kk = act[a]
+                if kk == k or n_jk[j, kk] == 0:
+                    cand[nc] = kk
+                    lb = lam * beta[kk]
+                    lp[nc] = math.lgamma(lb + n_blk) - math.lgamma(lb) + _block_loglik(
+                        kk, words, cnt, n_words, cnt_m, n_kw, n_km, word_mod, vsz, alpha)
+                    nc += 1
+            fresh = -1
+            if nact < kc:
+                b_new = np.random.beta(1.0, gamma) * beta_u[0]
+                lb = lam * b_new
+                ll = 0.0
+                for t in range(n_words):
+                    a_ = alpha[word_mod[words[t]]]
+                    ll += math.lgamma(a_ + cnt[words[t]]) - math.lgamma(a_)
+                for m in range(n_mod):
+                    if cnt_m[m] > 0:
+                        d = vsz[m] * alpha[m]
+                        ll -= math.lgamma(d + cnt_m[m]) - math.lgamma(d)
+                cand[nc] = -1
+                lp[nc] = math.lgamma(lb + n_blk) - math.lgamma(lb) + ll
+                fresh = nc
+                nc += 1
+            c = _sample_log(lp, nc, rs)
+            if c == fresh:
+                kk = _new_slot(n_k, act, nact, beta, beta_u, gamma)
+                beta_u[0] += beta[kk] - b_new
+                beta[kk] = b_new
+                nact += 1
+            else:
+                kk = cand[c]
+            for i in range(obj_start[j], obj_start[j + 1]):
+                if z[i] == k:
+                    _move(i, j, tok_mod[i], tok_w[i], kk, 1, z, n_jk, n_kw, n_km, n_k, inv,
+                          vsz, alpha)
+            for t in range(n_words):
+                cnt[words[t]] = 0
+            if kk != k and n_k[k] == 0:
+                nact = _kill(k, act, nact, beta, beta_u)
+    return nact
+
+
+@njit(cache=True)
+def sample_beta(n_jk, act, nact, beta, beta_u, lam, gamma, rs):
+    """Antoniak table counts m_jk, then beta ~ Dir(m_.k..., gamma). Returns the table total."""
+    total = 0.0
+    m_tot = 0
+    for a in range(nact):
+        k = act[a]
+        lb = lam * beta[k]
+        m_k = 0
+        for j in range(n_jk.shape[0]):
+            for i in range(n_jk[j, k]):
+                if uniform(rs) * (lb + i) < lb:
+                    m_k += 1
+        m_tot += m_k
+        beta[k] = np.random.gamma(m_k, 1.0)
+        total += beta[k]
+    beta_u[0] = np.random.gamma(gamma, 1.0)
+    total += beta_u[0]
+    for a in range(nact):
+        beta[act[a]] /= total
+    beta_u[0] /= total
+    return m_tot
+
+
+@njit(cache=True)
+def joint_loglik(n_jk, n_kw, n_km, act, nact, beta, lam, word_mod, vsz, alpha):
+    """log p(x | z) (Dirichlet-multinomial per category and modality) + log p(z | beta, lam)."""
+    ll = 0.0
+    for a in range(nact):
+        k = act[a]
+        for m in range(vsz.size):
+            d = vsz[m] * alpha[m]
+            ll += math.lgamma(d) - math.lgamma(d + n_km[k, m])
+        for w in range(n_kw.shape[1]):
+            if n_kw[k, w] > 0:
+                am = alpha[word_mod[w]]
+                ll += math.lgamma(am + n_kw[k, w]) - math.lgamma(am)
+    for j in range(n_jk.shape[0]):
+        n_j = 0
+        for a in range(nact):
+            k = act[a]
+            c = n_jk[j, k]
+            if c > 0:
+                n_j += c
+                ll += math.lgamma(lam * beta[k] + c) - math.lgamma(lam * beta[k])
+        ll += math.lgamma(lam) - math.lgamma(lam + n_j)
+    return ll
+
+
+@njit(cache=True)
+def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0, kc,
+              n_iter, n_burnin, lam, gamma, resample, prior, use_blocks):
+    """A whole chain. `prior` = (a_gamma, b_gamma, a_lam, b_lam). Returns the state of highest
+    joint log-likelihood after burn-in: (z, beta, beta_u, lam, gamma, ll, trace); z is None-like
+    (size 0) when the `kc` category slots did not suffice."""
+    np.random.seed(seed)
+    rs = new_state(seed)
+    n_obj = obj_start.size - 1
+    n_mod = vsz.size
+    vtot = word_mod.size
+    z = z0.copy()
+    n_jk = np.zeros((n_obj, kc), np.int64)
+    n_kw = np.zeros((kc, vtot), np.int64)
+    n_km = np.zeros((kc, n_mod), np.int64)
+    n_k = np.zeros(kc, np.int64)
+    inv = np.zeros((kc, n_mod))
+    for k in range(kc):
+        for m in range(n_mod):
+            inv[k, m] = 1.0 / (vsz[m] * alpha[m])
+    for i in range(z.size):
+        _move(i, tok_obj[i], tok_mod[i], tok_w[i], z[i], 1, z, n_jk, n_kw, n_km, n_k, inv,
+              vsz, alpha)
+    act = np.empty(kc, np.int64)
+    nact = 0
+    beta = np.zeros(kc)
+    for k in range(kc):
+        if n_k[k] > 0:
+            act[nact] = k
+            nact += 1
+    for a in range(nact):
+        beta[act[a]] = 1.0 / (nact + 1)
+    beta_u = np.array([1.0 / (nact + 1)])
+    p = np.empty(kc + 1)
+    lp = np.empty(kc + 1)
+    cand = np.empty(kc + 1, np.int64)
+    cnt = np.zeros(vtot, np.int64)
+    words = np.empty(vtot, np.int64)
+    n_per_obj = obj_start[1:] - obj_start[:-1]
+    trace = np.full(n_iter, -np.inf)
+    best_ll = -np.inf
+    best = (z.copy(), beta.copy(), beta_u[0], lam, gamma)
+    for it in range(n_iter):
+        nact = token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_kw, n_km, n_k, inv, act, nact,
+                           beta, beta_u, lam, gamma, vsz, alpha, p, rs)
+        if nact < 0:
+            return np.empty(0, np.int64), beta, 0.0, lam, gamma, -np.inf, trace
+        if use_blocks:
+            nact = block_sweep(obj_start, tok_obj, tok_mod, tok_w, word_mod, z, n_jk, n_kw,
+                               n_km, n_k, inv, act, nact, beta, beta_u, lam, gamma, vsz, alpha,
+                               lp, cand, cnt, words, rs)
+        m_tot = sample_beta(n_jk, act, nact, beta, beta_u, lam, gamma, rs)
+        if resample:
+            gamma = resample_gamma(gamma, nact, m_tot, prior[0], prior[1])
+            lam = resample_lambda(lam, n_per_obj, m_tot, prior[2], prior[3], 5)
+        ll = joint_loglik(n_jk, n_kw, n_km, act, nact, beta, lam, word_mod, vsz, alpha)
+        trace[it] = ll
+        if it >= n_burnin and ll > best_ll:
+            best_ll = ll
+            best = (z.copy(), beta.copy(), beta_u[0], lam, gamma)
+    return best[0], best[1], best[2], best[3], best[4], best_ll, trace

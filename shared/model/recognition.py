@@ -1,0 +1,174 @@
+"""Recognising a new object from the modalities observed so far (method.md section 3).
+
+The trained model is frozen: phi (C categories + the new-category row) and beta are fixed.
+The object is a new restaurant holding only its observed features, each modality's bag
+rescaled to the model's pseudo-count total like in training. With the global weights fixed,
+the object's category proportions are pi ~ Dir(lam beta) over the C+1 atoms, and the sampler
+alternates
+  1. z | pi: every feature independently, p(k) ∝ pi_k phi^m_k(x);
+  2. a block move with pi integrated out: all features of category k move at once to k or
+     to a category the object does not use, p ∝ Γ(lam β + n_b)/Γ(lam β) Π phi (mixing
+     between single-category explanations of the whole object);
+  3. pi | z ~ Dir(lam beta + n).
+Each kept sample contributes the Rao-Blackwellised particle w = (n + lam beta)/(n + lam) (the
+predictive category mixture); the posterior is their mean. An empty observation gives the prior
+(every particle = beta). All-zero bags count as not observed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import numpy as np
+from numba import njit
+
+from shared.model.fastrng import new_state, uniform
+from shared.model.params import Belief, ModelParams
+
+
+@njit(cache=True)
+def _dirichlet(shape: np.ndarray, out: np.ndarray) -> None:
+    total = 0.0
+    for k in range(shape.size):
+        out[k] = np.random.gamma(shape[k], 1.0)
+        total += out[k]
+    if total <= 0.0:  # every shape tiny: fall back to the mean
+        total = shape.sum()
+        out[:] = shape
+    for k in range(shape.size):
+        out[k] /= total
+
+
+@njit(cache=True)
+def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin, use_blocks):
+    """counts: (U,) pseudo-counts of the object's distinct words; logphi: (C+1, U)."""
+    np.random.seed(seed)
+    rs = new_state(seed)
+    n_cat, n_words = logphi.shape
+    lb = lam * beta
+    n = counts.sum()
+    phi = np.exp(logphi)
+    lp = np.empty(n_cat)
+    for k in range(n_cat):
+        lp[k] = math.log(beta[k]) if beta[k] > 0 else -np.inf
+        for u in range(n_words):
+            lp[k] += counts[u] * logphi[k, u]
+    mx = lp.max()
+    q = np.exp(lp - mx)
+    k0 = np.searchsorted(np.cumsum(q), uniform(rs) * q.sum())
+    c = np.zeros((n_words, n_cat), np.int64)
+    nk = np.zeros(n_cat, np.int64)
+    c[:, min(k0, n_cat - 1)] = counts
+    nk[min(k0, n_cat - 1)] = n
+    pi = np.empty(n_cat)
+    _dirichlet(lb + nk, pi)
+    cum = np.empty(n_cat)
+    used = np.empty(n_cat, np.int64)
+    cand = np.empty(n_cat, np.int64)
+    particles = np.empty((n_samples, n_cat))
+    n_sweeps = n_burnin + n_samples * thin
+    for sweep in range(n_sweeps):
+        c[:, :] = 0
+        nk[:] = 0
+        for u in range(n_words):
+            acc = 0.0
+            for k in range(n_cat):
+                acc += pi[k] * phi[k, u]
+                cum[k] = acc
+            for _ in range(counts[u]):
+                r = uniform(rs) * acc
+                k = 0
+                while k < n_cat - 1 and cum[k] <= r:
+                    k += 1
+                c[u, k] += 1
+                nk[k] += 1
+        if use_blocks:
+            nu = 0
+            for k in range(n_cat):
+                if nk[k] > 0:
+                    used[nu] = k
+                    nu += 1
+            for t in range(nu):
+                k = used[t]
+                nb = nk[k]
+                nc = 0
+                for kk in range(n_cat):
+                    if kk == k or (nk[kk] == 0 and lb[kk] > 0):
+                        ll = math.lgamma(lb[kk] + nb) - math.lgamma(lb[kk])
+                        for u in range(n_words):
+                            if c[u, k] > 0:
+                                ll += c[u, k] * logphi[kk, u]
+                        cand[nc] = kk
+                        lp[nc] = ll
+                        nc += 1
+                mx = lp[:nc].max()
+                acc = 0.0
+                for i in range(nc):
+                    acc += math.exp(lp[i] - mx)
+                    cum[i] = acc
+                r = uniform(rs) * acc
+                i = 0
+                while i < nc - 1 and cum[i] <= r:
+                    i += 1
+                kk = cand[i]
+                if kk != k:
+                    for u in range(n_words):
+                        c[u, kk] = c[u, k]
+                        c[u, k] = 0
+                    nk[kk] = nb
+                    nk[k] = 0
+        _dirichlet(lb + nk, pi)
+        if sweep >= n_burnin and (sweep - n_burnin) % thin == 0:
+            s = (sweep - n_burnin) // thin
+            for k in range(n_cat):
+                particles[s, k] = (nk[k] + lb[k]) / (n + lam)
+    return particles
+
+
+def observation_counts(params: ModelParams, observation: Mapping[str, np.ndarray]
+                       ) -> tuple[dict[str, np.ndarray], tuple[str, ...]]:
+    """Validate an observation and rescale its bags to the model's pseudo-count totals.
+    Returns ({modality: rescaled counts}, observed modalities in model order)."""
+    from shared.model.mhdp import check_counts, rescale_counts
+
+    if not isinstance(observation, Mapping):
+        raise ValueError("observation: expected a mapping modality -> (V,) counts")
+    for m in observation:
+        params.index(m)  # raises on an unknown modality
+    out = {}
+    for mi, m in enumerate(params.modalities):
+        if m not in observation:
+            continue
+        bag = check_counts(f"observation[{m!r}]", observation[m],
+                           width=params.phi[mi].shape[1], ndim=1)
+        if bag.sum() > 0:
+            out[m] = rescale_counts(bag, int(round(params.weights[mi])))
+    return out, tuple(out)
+
+
+def recognize(params: ModelParams, observation: Mapping[str, np.ndarray], n_samples: int = 1000,
+              seed: int = 0, n_burnin: int = 50, thin: int = 1, block_moves: bool = True
+              ) -> Belief:
+    """Category posterior of a new object given the observed modalities' bags."""
+    for name, v, low in (("n_samples", n_samples, 1), ("n_burnin", n_burnin, 0),
+                         ("thin", thin, 1), ("seed", seed, 0)):
+        if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < low:
+            raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
+    bags, observed = observation_counts(params, observation)
+    if not observed:
+        particles = np.tile(params.beta, (n_samples, 1))
+        return Belief(posterior=params.beta.copy(), particles=particles, observed=())
+    counts, logphi = [], []
+    for mi, m in enumerate(params.modalities):
+        if m in bags:
+            nz = np.flatnonzero(bags[m])
+            counts.append(bags[m][nz])
+            logphi.append(np.log(params.phi[mi][:, nz]))
+    counts = np.concatenate(counts).astype(np.int64)
+    logphi = np.ascontiguousarray(np.concatenate(logphi, axis=1))
+    kernel_seed = int(np.random.SeedSequence(int(seed)).generate_state(1)[0])
+    particles = recognize_kernel(kernel_seed, counts, logphi, float(params.lam), params.beta,
+                                 int(n_burnin), int(n_samples), int(thin), bool(block_moves))
+    particles /= particles.sum(axis=1, keepdims=True)
+    return Belief(posterior=particles.mean(axis=0), particles=particles, observed=observed)
