@@ -26,3 +26,14 @@ def exp1_dir() -> Path:
             pytest.fail(reason)
         pytest.skip(reason)
     return path
+
+
+# Modality weights for the experiment-1 data: sound and vision rescaled to the smallest median
+# bag of the unquantised modalities (hit sound, ~170 features); haptics, whose 100 counts are
+# 10 readings of weight 10 each, to 50.
+EXP1_WEIGHTS = {"v": 170, "as": 170, "ah": 170, "h": 50}
+
+
+@pytest.fixture(scope="session")
+def exp1_weights() -> dict[str, int]:
+    return dict(EXP1_WEIGHTS)

@@ -7,10 +7,6 @@ from shared.model.mhdp import MHDP, rescale_counts
 from shared.model.params import ModelParams
 from shared.persist import ModelFileError
 
-# Sound and vision rescaled to the smallest median bag of the unquantised modalities (hit
-# sound, ~170); haptics, whose 100 counts are 10 readings of weight 10, to 50.
-EXP1_WEIGHTS = {"v": 170, "as": 170, "ah": 170, "h": 50}
-
 
 @pytest.fixture(scope="module")
 def exp1(exp1_dir):
@@ -32,10 +28,10 @@ def test_rescale_counts():
     assert rescale_counts(np.zeros(3, int), 10).sum() == 0
 
 
-def test_exp1_categories(exp1):
+def test_exp1_categories(exp1, exp1_weights):
     aris, n_cats = [], []
     for seed in range(5):
-        model = MHDP(modality_weights=EXP1_WEIGHTS, random_state=seed).fit(exp1.training)
+        model = MHDP(modality_weights=exp1_weights, random_state=seed).fit(exp1.training)
         aris.append(adjusted_rand_index(exp1.labels, model.labels_))
         n_cats.append(model.n_categories_)
         np.testing.assert_allclose(model.object_posterior_.sum(axis=1), 1.0)
@@ -43,12 +39,12 @@ def test_exp1_categories(exp1):
     assert np.median(n_cats) == 7, n_cats
 
 
-def test_modality_weights_matter(exp1):
+def test_modality_weights_matter(exp1, exp1_weights):
     """Raw counts: vision (10-60x more features) swamps the other modalities."""
     kw = dict(n_iter=120, n_burnin=60, n_chains=2, random_state=0)
     raw = MHDP(modality_weights="raw", **kw).fit(exp1.training)
     vision = MHDP(modality_weights="raw", **kw).fit({"v": exp1.training["v"]})
-    scaled = MHDP(modality_weights=EXP1_WEIGHTS, **kw).fit(exp1.training)
+    scaled = MHDP(modality_weights=exp1_weights, **kw).fit(exp1.training)
     ari_raw = adjusted_rand_index(exp1.labels, raw.labels_)
     assert ari_raw < 0.6 and raw.n_categories_ >= 10
     assert adjusted_rand_index(vision.labels_, raw.labels_) > ari_raw + 0.1
