@@ -73,21 +73,24 @@ class RunFile:
             fh.seek(max(0, self.size - 8))
             self.complete = self.size >= 8 + _DATA_END_LEN + _FOOTER_LEN + 8 and \
                 fh.read(8) == MAGIC
-        self.data_end = self._verify() if self.complete else self.size
         self.truncated = ""  # "" or where and why the intact part ends
         self.meta: dict[str, Any] = {}
         self.end: dict[str, Any] | None = None
         self.model_info: dict[str, dict] = {}
         self.models: dict[str, bytes] = {}  # model id -> encoded ModelReply
         self.n_records = 0
-        self._header_checked = False
-        if not self.complete:  # read the header now: reject foreign files at once
-            with open(self.path, "rb") as fh:
-                fh.seek(8)
-                first = self._next(fh, 8)
-                if first is None:
-                    raise f.RunFileError(f"{self.path}: truncated before its MCAP header")
-                self._check_header(*first)
+        self._crc = zlib.crc32(MAGIC)
+        self.data_end = self.size
+        with open(self.path, "rb") as fh:  # the header first: reject foreign files at once
+            fh.seek(8)
+            complete, self.complete = self.complete, False
+            first = self._next(fh, 8)
+            self.complete = complete
+        if first is None:
+            raise f.RunFileError(f"{self.path}: truncated before its MCAP header")
+        self._check_header(*first)
+        if self.complete:
+            self.data_end = self._verify()
 
     def _verify(self) -> int:
         """Check the data-section and summary CRCs of a finished file; the DataEnd offset."""
@@ -135,6 +138,14 @@ class RunFile:
         body = fh.read(length)
         if len(body) < length:
             return self._cut(offset, f"an incomplete {Opcode(op).name} record")
+        if op == Opcode.DATA_END and not self.complete:  # the summary after it was cut
+            crc = struct.unpack("<I", body[:4])[0] if length >= 4 else 0
+            if crc != self._crc:
+                raise f.RunFileError(f"{self.path}: corrupt (data-section CRC mismatch)")
+            self.truncated = (f"{self.path.name}: the summary after byte {offset} is "
+                              f"truncated or damaged; the data section is complete and intact")
+            return None
+        self._crc = zlib.crc32(body, zlib.crc32(prefix, self._crc))
         if self.complete and offset + 9 + length > self.data_end:
             raise f.RunFileError(f"{self.path}: corrupt record overruns the data section")
         return op, body, offset
@@ -153,23 +164,20 @@ class RunFile:
         if header.profile != f.PROFILE:
             raise f.RunFileError(f"{self.path} is an MCAP file of another tool (profile "
                                  f"{header.profile!r}), not a Saguri run")
-        self._header_checked = True
 
     def records(self) -> Iterator[Record]:
         channels: dict[int, Channel] = {}
         schemas: dict[int, str] = {}
         last = 0
+        self._crc = zlib.crc32(MAGIC)
         with open(self.path, "rb") as fh:
             fh.seek(8)
             offset = 8
             while (item := self._next(fh, offset)) is not None:
                 op, body, at = item
                 offset = at + 9 + len(body)
-                if op == Opcode.HEADER and at == 8:
-                    self._check_header(op, body, at)
+                if at == 8:  # the header, checked on opening
                     continue
-                if not self._header_checked:
-                    raise f.RunFileError(f"{self.path}: first record is not an MCAP header")
                 if op == Opcode.CHUNK:
                     chunk = _parse(Chunk, body, "Chunk", at)
                     if chunk.uncompressed_crc == 0:

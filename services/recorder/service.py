@@ -1,0 +1,238 @@
+"""The recorder: every publication under ``saguri/@v1/**`` -> one run file (MCAP).
+
+The zenoh callback stamps the receive time and enqueues (under a lock, so queue order is time
+order); the loop writes. The run file's metadata holds the versions, the merged configuration
+(and the TOML file's text), the base seed and model file hash; the end record adds the seeds
+and model ids seen. Each model id seen on the bus is fetched once from inference
+(``ModelQuery``) and attached. SIGTERM/SIGINT: the queue is drained and the file finished.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import platform
+import queue
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import msgspec
+
+from shared.agentconfig import AgentConfig
+from shared.bus.base import QueryError
+from shared.bus.service import Service, versions
+from shared.config import ConfigError, as_dict
+from shared.contract import encode, keys
+from shared.contract import messages as m
+from shared.recording import RunWriter
+from shared.recording.writer import COMPRESSION
+
+log = logging.getLogger("saguri.recorder")
+
+
+@dataclass
+class RecorderSection:
+    path: str = ""  # run file; "" -> <dir>/<run_id>.mcap
+    dir: str = "runs"
+    run_id: str = ""  # "" -> UTC time and pid, e.g. 20250101T120000Z_p1234
+    keys: list[str] = field(default_factory=lambda: [keys.ALL])  # what to record
+    chunk_kb: int = 64  # chunk size: a killed recorder loses at most the open chunk
+    flush_s: float = 0.2  # ... and an open chunk is closed after this long
+    rotate_mb: int = 1024  # continue in <stem>.1.mcap past this size (0: never)
+    compression: str = "zstd"  # zstd | lz4 | none
+    queue_size: int = 65536  # messages buffered between zenoh and the writer
+    fetch_models: bool = True  # attach each model seen (asked of inference)
+
+
+@dataclass
+class RecorderConfig(AgentConfig):
+    recorder: RecorderSection = field(default_factory=RecorderSection)
+
+
+def default_run_id() -> str:
+    import os
+
+    return datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ") + f"_p{os.getpid()}"
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def run_versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = dict(versions())
+    for dist in ("mcap", "msgspec", "numpy"):
+        try:
+            out[dist] = version(dist)
+        except PackageNotFoundError:
+            out[dist] = "unknown"
+    out["python"] = platform.python_version()
+    return out
+
+
+class _ModelId(msgspec.Struct):
+    model_id: str = ""
+
+
+_model_id = msgspec.msgpack.Decoder(_ModelId)
+_MODEL_KINDS = {"status", "belief", "decision"}
+
+
+class Recorder(Service):
+    """Recorder: every bus publication -> one MCAP run file."""
+
+    name = "recorder"
+    config_class = RecorderConfig
+    tick_s = 0.05
+
+    def __init__(self, cfg: RecorderConfig, bus=None, config_file: str = "",
+                 sets: list[str] = ()):
+        super().__init__(cfg, bus)
+        rc = cfg.recorder
+        if rc.compression not in COMPRESSION:
+            raise ConfigError(f"recorder.compression: expected one of "
+                              f"{', '.join(COMPRESSION)}, got {rc.compression!r}")
+        if rc.chunk_kb < 1 or rc.flush_s <= 0 or rc.rotate_mb < 0 or rc.queue_size < 1:
+            raise ConfigError("recorder: chunk_kb >= 1, flush_s > 0, rotate_mb >= 0 and "
+                              "queue_size >= 1 needed")
+        self.inbox = queue.Queue(maxsize=rc.queue_size)
+        self.run_id = keys.chunk(rc.run_id, "recorder.run_id") if rc.run_id else \
+            default_run_id().lower()
+        self.path = Path(rc.path) if rc.path else Path(rc.dir) / f"{self.run_id}.mcap"
+        self.config_file, self.sets = config_file, list(sets)
+        self.writer: RunWriter | None = None
+        self._lock = threading.Lock()
+        self._models: dict[str, dict] = {}  # model id -> {"robot", "tries", "next"}
+        self.seeds: dict[str, int] = {}
+
+    @classmethod
+    def from_args(cls, cfg, args):
+        return cls(cfg, config_file=getattr(args, "config", None) or "",
+                   sets=getattr(args, "sets", []))
+
+    def run_metadata(self) -> dict:
+        meta = {"run_id": self.run_id, "started_ns": time.time_ns(), "robot": self.robot,
+                "host": socket.gethostname(), "recorder": self.source,
+                "versions": run_versions(), "config": as_dict(self.cfg), "sets": self.sets,
+                "seed": self.cfg.episode.seed, "keys": self.cfg.recorder.keys}
+        if self.config_file:
+            meta["config_file"] = self.config_file
+            try:
+                meta["config_text"] = Path(self.config_file).read_text()
+            except OSError as e:
+                meta["config_text"] = f"(unreadable: {e})"
+        try:
+            params = self.cfg.model.params_path()
+        except ConfigError:
+            params = None
+        if params is not None and params.is_file():
+            meta["model_file"] = str(params)
+            meta["model_sha256"] = _file_sha256(params)
+            try:
+                from shared.model.params import ModelParams
+
+                meta["model_id"] = ModelParams.load(params).model_id
+            except Exception as e:  # the file is recorded by hash even if it does not load
+                meta["model_id"] = f"(unreadable: {type(e).__name__})"
+        return meta
+
+    def setup(self) -> None:
+        rc = self.cfg.recorder
+        self.writer = RunWriter(self.path, self.run_metadata(), chunk_bytes=rc.chunk_kb * 1024,
+                                compression=rc.compression, rotate_bytes=rc.rotate_mb * 2**20,
+                                flush_s=rc.flush_s)
+        for expr in rc.keys:
+            self._handles.append(self.bus.subscribe(expr, self._on_sample))
+        log.info("recording %s to %s", ", ".join(rc.keys), self.path)
+
+    def _on_sample(self, key: str, payload: bytes) -> None:
+        with self._lock:  # zenoh threads: stamp and enqueue only, in one order
+            try:
+                self.inbox.put_nowait(("rec", key, payload, time.time_ns()))
+            except queue.Full:
+                self.counters["dropped"] += 1
+
+    def _handle(self, item) -> None:
+        if isinstance(item, tuple) and item[0] == "rec":
+            self._record(*item[1:])
+        else:
+            super()._handle(item)
+
+    def _record(self, key: str, payload: bytes, t_ns: int) -> None:
+        self.writer.write(key, payload, t_ns)
+        self.counters["recorded"] += 1
+        self.counters["recorded_bytes"] += len(payload)
+        try:
+            parsed = keys.parse(key)
+        except keys.KeyExprError:
+            return
+        if parsed.kind == "episode":
+            try:
+                ev = msgspec.msgpack.decode(payload)
+                self.seeds[str(ev["header"]["episode"])] = int(ev["seed"])
+            except (msgspec.DecodeError, KeyError, TypeError, ValueError):
+                pass
+        elif parsed.kind in _MODEL_KINDS and self.cfg.recorder.fetch_models:
+            try:
+                mid = _model_id.decode(payload).model_id
+            except (msgspec.DecodeError, msgspec.ValidationError):
+                return
+            if mid and mid not in self._models:
+                self._models[mid] = {"robot": parsed.robot, "tries": 0, "next": 0.0}
+
+    def tick(self) -> None:
+        self.writer.maybe_flush()
+        now = time.monotonic()
+        for mid, st in self._models.items():
+            if st.get("done") or st["tries"] >= 3 or now < st["next"]:
+                continue
+            self._fetch_model(mid, st)
+            break  # at most one query per tick
+
+    def _fetch_model(self, mid: str, st: dict) -> None:
+        st["tries"] += 1
+        st["next"] = time.monotonic() + 5.0
+        try:
+            reply = self.request(keys.model(st["robot"]), m.ModelQuery(
+                header=self.header(), model_id=mid), m.ModelReply, timeout=2.0)
+        except QueryError as e:
+            self.counters["model_fetch_failed"] += 1
+            log.info("model %s not attached (try %d): %s", mid, st["tries"], e)
+            return
+        h = hashlib.sha256()
+        for a in (*reply.phi, reply.beta, reply.weights, reply.n_features):
+            h.update(a.tobytes())
+        h.update(json.dumps(reply.lam).encode())
+        self.writer.add_model(mid, encode(reply), {
+            "sha256": h.hexdigest(), "modalities": list(reply.modalities),
+            "n_categories": int(reply.beta.shape[0]) - 1, "lam": reply.lam,
+            "action_modality": dict(reply.action_modality)})
+        st["done"] = True
+        self.counters["models_attached"] += 1
+
+    def teardown(self) -> None:
+        if self.writer is None:
+            return
+        while True:  # subscriptions are gone: write what is still queued
+            try:
+                item = self.inbox.get_nowait()
+            except queue.Empty:
+                break
+            if isinstance(item, tuple) and item[0] == "rec":
+                self._record(*item[1:])
+        paths = self.writer.close({"seeds": self.seeds, "dropped": self.counters["dropped"],
+                                   "recorder_counters": dict(self.counters)})
+        log.info("run %s finished: %d messages in %s", self.run_id, self.counters["recorded"],
+                 ", ".join(map(str, paths)))
+        self.writer = None
