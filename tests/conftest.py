@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-pytest_plugins = ["bus_fixtures"]
+pytest_plugins = ["bus_fixtures", "agent_fixtures"]
 
 
 def _exp1_path() -> Path:

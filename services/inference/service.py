@@ -1,0 +1,109 @@
+"""The inference service: holds the trained MHDP parameters, accumulates each episode's bags,
+publishes the belief after each step (``BeliefMsg``: posterior + the particles a planner needs),
+and answers ``PosteriorQuery`` (the current belief, or the belief of given bags) and
+``ModelQuery`` (the parameters themselves, so a planner anywhere can fetch them)."""
+
+from __future__ import annotations
+
+import logging
+
+from services.inference.state import EpisodeBags, recognise_due
+from shared.agentconfig import AgentConfig
+from shared.bus.service import Service
+from shared.contract import ContractError, Known, keys
+from shared.contract import messages as m
+from shared.contract.model_check import model_reply
+from shared.model.episode import recognize_step
+from shared.model.params import ModelParams
+
+log = logging.getLogger("saguri.inference")
+MAX_SAMPLES = 100_000
+
+
+class InferenceService(Service):
+    """Inference: MHDP recognition of the current object from its observed modalities."""
+
+    name = "inference"
+    config_class = AgentConfig
+
+    def setup(self) -> None:
+        path = self.cfg.model.params_path()
+        self.params = ModelParams.load(path)
+        self.model_id = self.params.model_id
+        p = self.params
+        log.info("model %s from %s: %d categories, modalities %s", p.model_id, path,
+                 p.n_categories, ",".join(p.modalities))
+        self.known = Known(modalities=set(p.modalities),
+                           vocab={mod: ph.shape[1] for mod, ph in zip(p.modalities, p.phi,
+                                                                       strict=True)},
+                           n_columns=p.n_categories + 1)
+        self.kwargs = {"n_burnin": self.cfg.inference.n_burnin}
+        self.episodes: dict[int, EpisodeBags] = {}
+        self.pending: dict[int, list[m.Features]] = {}
+        self.action_modality: dict[str, str] = {}
+        self.subscribe(keys.episode(self.robot), m.EpisodeEvent, self.on_episode)
+        self.subscribe(keys.features(self.robot, "*"), m.Features, self.on_features,
+                       self.known)
+        self.serve(keys.posterior(self.robot), m.PosteriorQuery, m.PosteriorReply,
+                   self.on_posterior, self.known)
+        self.serve(keys.model(self.robot), m.ModelQuery, m.ModelReply, self.on_model)
+
+    # -- the loop ------------------------------------------------------------------------------
+    def on_episode(self, ev: m.EpisodeEvent, key: str) -> None:
+        e = ev.header.episode
+        if ev.event == "end":
+            self.episodes.pop(e, None)
+            return
+        self.action_modality = {a: mod for a, mod in ev.action_modality.items()
+                                if mod in self.params.modalities}
+        initial = tuple(ev.action_modality.get(a, a) for a in ev.initial)
+        bags = EpisodeBags(e, ev.seed, ev.object_id, initial)
+        for old in [k for k in self.episodes if k < e]:
+            del self.episodes[old]
+        self.episodes[e] = bags
+        if not initial:
+            self._recognise(bags, [0])
+        for f in self.pending.pop(e, []):
+            self.on_features(f, "")
+        for old in [k for k in self.pending if k < e]:
+            del self.pending[old]
+
+    def on_features(self, f: m.Features, key: str) -> None:
+        e = f.header.episode
+        bags = self.episodes.get(e)
+        if bags is None:
+            if not self.episodes or e > max(self.episodes):
+                self.pending.setdefault(e, []).append(f)  # its start event is on its way
+            return
+        self._recognise(bags, bags.add(f.header.step, f.modality, f.counts))
+
+    def _recognise(self, bags: EpisodeBags, due: list[int]) -> None:
+        n = self.cfg.inference.n_samples
+        for step, belief in recognise_due(self.params, bags, due, n, self.kwargs):
+            self.counters["beliefs"] += 1
+            self.publish(keys.belief(self.robot), m.BeliefMsg(
+                header=self.header(bags.episode, step), belief=m.BeliefState.from_belief(belief),
+                model_id=self.model_id, object_id=bags.object_id))
+
+    # -- queries -------------------------------------------------------------------------------
+    def on_posterior(self, q: m.PosteriorQuery) -> m.PosteriorReply:
+        if q.observation is None:
+            live = [b for b in self.episodes.values() if b.belief is not None]
+            if not live:
+                raise ContractError("observation", "no episode belief yet; send bags",
+                                    "unavailable")
+            belief = live[-1].belief
+        else:
+            n = q.n_samples or self.cfg.inference.n_samples
+            if n > MAX_SAMPLES:
+                raise ContractError("n_samples", f"{n} exceeds {MAX_SAMPLES}", "too_large")
+            belief = recognize_step(self.params, q.observation, q.seed, q.header.step, n,
+                                    recognize_kwargs=self.kwargs)
+        return m.PosteriorReply(header=self.header(), belief=m.BeliefState.from_belief(belief),
+                                model_id=self.model_id)
+
+    def on_model(self, q: m.ModelQuery) -> m.ModelReply:
+        if q.model_id is not None and q.model_id != self.model_id:
+            raise ContractError("model_id", f"this inference holds model {self.model_id}, "
+                                f"not {q.model_id}", "model_mismatch")
+        return model_reply(self.header(), self.params, self.action_modality)

@@ -1,0 +1,125 @@
+"""The planner service: information gain per unobserved action, greedy / lazy greedy /
+cost-aware / random selection and the stopping rule; publishes a ``Decision`` after every
+belief of a live episode and answers remote ``PlanQuery`` (bags or a belief -> next action,
+IG table with standard errors, remaining divergence). It needs only the bus and the model
+parameters: from ``model.dir``/``model.params``, or fetched from inference by ``ModelQuery``."""
+
+from __future__ import annotations
+
+import logging
+import time
+
+from services.planner.logic import (
+    LiveEpisode,
+    Settings,
+    action_map,
+    answer,
+    durations_by_modality,
+)
+from shared.agentconfig import AgentConfig, optional
+from shared.bus.base import QueryError
+from shared.bus.service import Service
+from shared.config import ConfigError
+from shared.contract import ContractError, Known, keys
+from shared.contract import messages as m
+from shared.contract.model_check import model_params
+from shared.model.episode import POLICIES
+from shared.model.params import ModelParams
+
+log = logging.getLogger("saguri.planner")
+
+
+class PlannerService(Service):
+    """Planner: next sensing action by information gain; remote plan queries."""
+
+    name = "planner"
+    config_class = AgentConfig
+
+    def setup(self) -> None:
+        pc = self.cfg.planner
+        if pc.policy not in POLICIES:
+            raise ConfigError(f"planner.policy: expected one of {', '.join(POLICIES)}, "
+                              f"got {pc.policy!r}")
+        self.params, given = self._load_model()
+        self.model_id = self.params.model_id
+        self.settings = Settings(pc.policy, optional(pc.budget), optional(pc.stop_threshold),
+                                 optional(pc.time_budget), pc.n_samples,
+                                 {"n_burnin": pc.n_burnin})
+        self._set_actions(given, None)
+        self.episodes: dict[int, LiveEpisode] = {}
+        self.pending: dict[int, list[m.BeliefMsg]] = {}
+        self.subscribe(keys.episode(self.robot), m.EpisodeEvent, self.on_episode)
+        self.subscribe(keys.belief(self.robot), m.BeliefMsg, self.on_belief,
+                       lambda: self.known)
+        self.serve(keys.plan(self.robot), m.PlanQuery, m.PlanReply, self.on_plan,
+                   lambda: self.known)
+        log.info("model %s, policy %s", self.model_id, pc.policy)
+
+    def _load_model(self):
+        src = self.cfg.planner.model_source
+        has_file = bool(self.cfg.model.dir or self.cfg.model.params)
+        if src not in ("auto", "file", "query"):
+            raise ConfigError(f"planner.model_source: auto, file or query, got {src!r}")
+        if src == "file" or (src == "auto" and has_file):
+            return ModelParams.load(self.cfg.model.params_path()), None
+        deadline = time.monotonic() + self.cfg.planner.model_timeout_s
+        while True:
+            try:
+                reply = self.request(keys.model(self.robot), m.ModelQuery(header=self.header()),
+                                     m.ModelReply)
+                log.info("model %s fetched from %s", reply.model_id, reply.header.source)
+                return model_params(reply), dict(reply.action_modality)
+            except QueryError as e:
+                if time.monotonic() > deadline or self.stopping or e.code not in (
+                        "unavailable", "timeout"):
+                    raise
+                time.sleep(0.2)
+
+    def _set_actions(self, given, durations) -> None:
+        p = self.params
+        self.action_modality = action_map(p.modalities, given)
+        self.durations = durations_by_modality(self.action_modality, durations)
+        self.known = Known(actions=set(self.action_modality), modalities=set(p.modalities),
+                           vocab={mod: ph.shape[1] for mod, ph in zip(p.modalities, p.phi,
+                                                                       strict=True)},
+                           n_columns=p.n_categories + 1)
+
+    def on_episode(self, ev: m.EpisodeEvent, key: str) -> None:
+        e = ev.header.episode
+        if ev.event == "end":
+            self.episodes.pop(e, None)
+            return
+        self._set_actions(ev.action_modality, ev.action_duration)
+        self.episodes = {e: LiveEpisode(self.params, ev, self.settings)}
+        for b in self.pending.pop(e, []):
+            self.on_belief(b, "")
+        self.pending = {k: v for k, v in self.pending.items() if k > e}
+
+    def on_belief(self, msg: m.BeliefMsg, key: str) -> None:
+        e, step = msg.header.episode, msg.header.step
+        live = self.episodes.get(e)
+        if live is None:
+            if not self.episodes or e > max(self.episodes):
+                self.pending.setdefault(e, []).append(msg)
+            return
+        if msg.model_id and msg.model_id != self.model_id:
+            log.warning("belief of model %s ignored (planner holds %s)", msg.model_id,
+                        self.model_id)
+            self.counters["model_mismatch"] += 1
+            return
+        out = live.decide(msg.belief.to_belief(), step)
+        if out is None:
+            self.counters["stale_beliefs"] += 1
+            return
+        d, action, gains, rem, ms = out
+        self.counters["decisions"] += 1
+        self.publish(keys.decision(self.robot), m.Decision(
+            header=self.header(e, d.step), action=action, policy=self.settings.policy,
+            gains=gains, remaining=rem, n_evals=d.n_ig_evaluations, compute_ms=ms,
+            model_id=self.model_id, reason=d.stopped))
+
+    def on_plan(self, q: m.PlanQuery) -> m.PlanReply:
+        if q.model_id is not None and q.model_id != self.model_id:
+            raise ContractError("model_id", f"this planner holds model {self.model_id}, not "
+                                f"{q.model_id}", "model_mismatch")
+        return answer(self.params, q, self.settings, self.action_modality, self.durations)
