@@ -17,6 +17,7 @@ COMMAND_MODULES = [
     "services.cli.router",
     "services.cli.run",
     "services.cli.launch",
+    "services.cli.train",
 ]
 
 
