@@ -151,15 +151,13 @@ def _eq3_terms(counts, logp_t, log_mult, own, log_k, out):
     tmp = np.empty(kk, dtype=np.float32)
     bits = np.empty(kk, dtype=np.int32)
     for i in range(k):
-        row[:] = 0.0
+        row[:] = log_mult
         for a in range(v):
             c = counts[i, a]
             if c != 0.0:
                 for j in range(kk):
                     row[j] += c * logp_t[a, j]
-        own_ll = row[own[i]]
-        for j in range(kk):
-            row[j] += log_mult[j]
+        own_ll = row[own[i]] - log_mult[own[i]]
         mx = row[0]
         for j in range(1, kk):
             mx = max(mx, row[j])
@@ -182,10 +180,33 @@ def _mixture(w, phi):
     return p
 
 
+@njit(cache=True)
+def _log_transposed(p):
+    """float32 log(max(p, floor)).T, contiguous (V, K)."""
+    k, v = p.shape
+    out = np.empty((v, k), dtype=np.float32)
+    for i in range(k):
+        for a in range(v):
+            out[a, i] = np.float32(math.log(max(p[i, a], _LOG_FLOOR)))
+    return out
+
+
 def _draw_counts(p: np.ndarray, u: np.ndarray, n: int) -> np.ndarray:
     cdf = np.cumsum(p, axis=1)
     cdf[:, -1] = np.inf  # rounding must never push a uniform past the last bin
     return _inverse_cdf_counts(cdf, u, n)
+
+
+def _distinct_rows(particles: np.ndarray):
+    """(distinct rows, row -> distinct index, multiplicities); keyed by a fixed random
+    projection (1-D unique is ~10x cheaper than np.unique(axis=0)), then verified exactly."""
+    proj = np.random.default_rng(0x5A6).random(particles.shape[1])
+    _, first, own, mult = np.unique(particles @ proj, return_index=True, return_inverse=True,
+                                    return_counts=True)
+    uniq = particles[first]
+    if not np.array_equal(uniq[own], particles):  # a projection collision: exact fallback
+        uniq, own, mult = np.unique(particles, axis=0, return_inverse=True, return_counts=True)
+    return uniq, own.ravel(), mult
 
 
 def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
@@ -193,7 +214,7 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     k = particles.shape[0]
     # Recognition particles repeat (integer table counts): the denominator only needs each
     # distinct particle once, weighted by its multiplicity (the same estimate, less work).
-    uniq, own, mult = np.unique(particles, axis=0, return_inverse=True, return_counts=True)
+    uniq, own, mult = _distinct_rows(particles)
     if len(uniq) == 1:
         return GainEstimate(0.0, 0.0)  # one state: nothing to learn (exactly, not up to rounding)
     if len(uniq) > 0.8 * k:
@@ -201,11 +222,12 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     counts, logps = [], []
     for slot, (phi, n) in enumerate(zip(phis, ns, strict=True)):
         u = u0 if slot == 0 and u0 is not None else _uniforms(seed, slot, k, n)
-        counts.append(_draw_counts(_mixture(particles, phi), u, n))
-        logps.append(np.log(np.maximum(_mixture(uniq, phi), _LOG_FLOOR)).T.astype(np.float32))
+        p = _mixture(particles, phi)
+        counts.append(_draw_counts(p, u, n))
+        logps.append(_log_transposed(p if uniq is particles else _mixture(uniq, phi)))
     # log-likelihoods add over modalities: stack the codebooks of a joint observation
     c = counts[0] if len(counts) == 1 else np.hstack(counts)
-    lp = np.ascontiguousarray(logps[0] if len(logps) == 1 else np.vstack(logps))
+    lp = logps[0] if len(logps) == 1 else np.vstack(logps)
     terms = np.empty(k)
     _eq3_terms(c, lp, np.log(mult).astype(np.float32), own.ravel().astype(np.int64),
                math.log(k), terms)
