@@ -62,3 +62,78 @@ def reference_decisions(model_dir: Path, exp1_dir: Path, objects, seed: int,
                               for st in tr.steps], "stopped": tr.stopped,
                     "posterior": tr.steps[-1].posterior if tr.steps else tr.initial_posterior})
     return out
+
+
+AGENT = ("features", "inference", "planner", "simdriver")
+
+
+def write_spec(path: Path, endpoint: str, sets: list[str], robot: str,
+               processes=("router", *AGENT), listen: str | None = None) -> Path:
+    """A launch spec for a test deployment on `endpoint` (a free loopback port)."""
+    lines = ["[launch]", f'robot = "{robot}"', f'connect = "{endpoint}"',
+             "ready_timeout_s = 60", "grace_s = 5", "set = ["]
+    lines += [f"  {s!r}," for s in sets] + ["]"]
+    for p in processes:
+        lines.append("[[process]]")
+        lines.append(f'name = "{p}"')
+        if p == "router":
+            lines += [f'command = ["saguri", "router", "--listen", "{listen or endpoint}"]',
+                      'service = "router"']
+        else:
+            lines.append(f'run = "{p}"')
+        lines.append('restart = "never"')
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+class Observer:
+    """A test client on the bus: declares alive/observer/<name> (the sim driver waits for it
+    when "observer" is in episode.wait_for) and collects decisions and episode events."""
+
+    def __init__(self, endpoint: str, robot: str):
+        from bus_fixtures import bus_config
+
+        from shared.bus.zbus import ZenohBus
+        from shared.contract import keys
+
+        self.bus = ZenohBus.open(bus_config(endpoint, robot))
+        self.robot = robot
+        self.decisions, self.events = [], []
+        self.bus.subscribe(keys.decision(robot), lambda k, p: self.decisions.append(p))
+        self.bus.subscribe(keys.episode(robot), lambda k, p: self.events.append(p))
+        self.token = self.bus.token(keys.alive(robot, "observer", "test"))
+
+    def ends(self):
+        from shared.contract import decode
+        from shared.contract import messages as m
+
+        return [e for e in (decode(p, m.EpisodeEvent) for p in list(self.events))
+                if e.event == "end"]
+
+    def decoded(self):
+        from shared.contract import decode
+        from shared.contract import messages as m
+
+        return [decode(p, m.Decision) for p in list(self.decisions)]
+
+    def wait_episodes(self, n: int, timeout: float = 90.0) -> None:
+        import time
+
+        deadline = time.monotonic() + timeout
+        while len(self.ends()) < n:
+            assert time.monotonic() < deadline, f"only {len(self.ends())} of {n} episodes ended"
+            time.sleep(0.05)
+
+    def close(self) -> None:
+        self.token.undeclare()
+        self.bus.close()
+
+
+def compare(decisions, ref) -> None:
+    """Decisions seen on the bus == run_episode's, episode by episode."""
+    for i, r in enumerate(ref, start=1):
+        ds = sorted((d for d in decisions if d.header.episode == i), key=lambda d: d.header.step)
+        assert [d.action for d in ds] == r["actions"] + [None], (i, r["object_id"])
+        for d, g in zip(ds, r["gains"], strict=False):
+            assert {a: x.value for a, x in d.gains.items()} == g
+        assert ds[-1].reason == r["stopped"]

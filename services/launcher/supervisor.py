@@ -54,7 +54,9 @@ class Launcher:
         self._alive: set[str] = set()
         self._events: queue.Queue = queue.Queue()
         self._watches: list = []
-        cfg = load_config(ServiceConfig, spec.config, list(spec.sets))
+        # The launcher reads only [bus]; other sections' overrides are for the processes.
+        bus_sets = [s for s in spec.sets if s.strip().startswith("bus.")]
+        cfg = load_config(ServiceConfig, spec.config, bus_sets)
         cfg.bus.robot, cfg.bus.mode, cfg.bus.connect = spec.robot, "client", [spec.connect]
         self.bus_cfg = cfg.bus
 
