@@ -1,0 +1,107 @@
+"""The viewer: the live loop in rerun (the only code that imports rerun, with ``views`` and
+``blueprint``). Subscribes to every key of its robot; each valid message goes through
+``LoopLogger``. Outputs (``viewer.outputs``, any combination): ``save`` a .rrd (the headless
+default), ``spawn`` a native viewer, ``connect`` to a running one, ``serve`` a gRPC server
+bound to loopback. Memory limits apply to the spawned viewer and the server."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import rerun as rr
+
+from services.viewer.blueprint import blueprint
+from services.viewer.views import LoopLogger
+from shared.agentconfig import AgentConfig
+from shared.bus.service import Service
+from shared.config import ConfigError
+from shared.contract import codec, keys
+
+log = logging.getLogger("saguri.viewer")
+OUTPUTS = ("save", "spawn", "connect", "serve")
+APP_ID = "saguri"
+
+
+@dataclass
+class ViewerSection:
+    outputs: list[str] = field(default_factory=lambda: ["save"])  # save|spawn|connect|serve
+    path: str = ""  # .rrd of "save"; "" -> <dir>/<run_id>.rrd
+    dir: str = "runs"
+    run_id: str = ""  # rerun recording id; "" -> UTC time and pid
+    url: str = "rerun+http://127.0.0.1:9876/proxy"  # "connect" target
+    bind: str = "127.0.0.1"  # "serve": loopback only unless changed
+    port: int = 9876  # "serve" and "spawn" port
+    memory_limit: str = "25%"  # the spawned viewer drops its oldest data beyond this
+    server_memory_limit: str = "256MiB"  # the gRPC server's buffer for late viewers
+    image_period_s: float = 0.5  # at most one image per camera entity per this period
+
+
+@dataclass
+class ViewerConfig(AgentConfig):
+    viewer: ViewerSection = field(default_factory=ViewerSection)
+
+
+def open_recording(vc: ViewerSection, run_id: str) -> tuple[rr.RecordingStream, Path | None]:
+    """A recording stream with the configured sinks and the blueprint; the .rrd path if saved."""
+    bad = [o for o in vc.outputs if o not in OUTPUTS]
+    if bad or not vc.outputs:
+        raise ConfigError(f"viewer.outputs: expected some of {', '.join(OUTPUTS)}, got "
+                          f"{vc.outputs!r}")
+    rec = rr.RecordingStream(APP_ID, recording_id=run_id)
+    sinks, path = [], None
+    for out in vc.outputs:
+        if out == "save":
+            path = Path(vc.path) if vc.path else Path(vc.dir) / f"{run_id}.rrd"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            sinks.append(rr.FileSink(str(path)))
+        elif out == "serve":
+            sinks.append(rr.GrpcServerSink(vc.bind, vc.port,
+                                           server_memory_limit=vc.server_memory_limit))
+        elif out == "connect":
+            sinks.append(rr.GrpcSink(vc.url))
+        elif out == "spawn":
+            rr.spawn(port=vc.port, connect=False, memory_limit=vc.memory_limit,
+                     server_memory_limit=vc.server_memory_limit, recording=rec)
+            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{vc.port}/proxy"))
+    rec.set_sinks(*sinks, default_blueprint=blueprint())
+    return rec, path
+
+
+def close_recording(rec: rr.RecordingStream) -> None:
+    rec.flush(timeout_sec=10.0)
+    rec.disconnect()
+
+
+class ViewerService(Service):
+    """Viewer: the live loop in rerun (images, sounds, bags, posterior, IG, decisions)."""
+
+    name = "viewer"
+    config_class = ViewerConfig
+
+    def setup(self) -> None:
+        vc = self.cfg.viewer
+        if vc.image_period_s < 0:
+            raise ConfigError("viewer.image_period_s must be >= 0")
+        import os
+        from datetime import UTC, datetime
+
+        run_id = vc.run_id or datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ").lower() + \
+            f"_p{os.getpid()}"
+        self.rec, self.path = open_recording(vc, run_id)
+        self.logger = LoopLogger(self.rec, vc.image_period_s)
+        self.subscribe(keys.robot_all(self.robot), codec.ANY_MESSAGE, self.on_message)
+        log.info("viewing robot %s -> %s", self.robot, ", ".join(
+            f"{o} {self.path}" if o == "save" else o for o in vc.outputs))
+
+    def on_message(self, msg, key: str) -> None:
+        self.logger.log(msg, time.time_ns())
+        self.counters["logged"] += 1
+
+    def teardown(self) -> None:
+        rec = getattr(self, "rec", None)
+        if rec is not None:
+            close_recording(rec)
+            self.rec = None

@@ -1,0 +1,134 @@
+"""The viewer's logging: synthetic loop messages -> .rrd (offline conversion and the live
+service on a loopback router), read back with rerun's own reader and CLI."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bus_fixtures import ROBOT, bus_config, saguri_argv
+from contract_samples import samples
+
+os.environ.setdefault("RERUN_TELEMETRY", "false")
+
+from services.viewer.blueprint import blueprint  # noqa: E402
+from services.viewer.convert import to_rrd  # noqa: E402
+from services.viewer.views import spectrogram  # noqa: E402
+from shared.contract import encode, keys  # noqa: E402
+from shared.recording import RunReader, RunWriter  # noqa: E402
+
+N_STEPS = 4
+RERUN = Path(sys.executable).with_name("rerun")
+
+
+def loop_messages(n_steps: int = N_STEPS):
+    """One episode of n_steps: start, then per step raw + features + belief + decision, end."""
+    s = samples(robot=ROBOT)
+    out = []
+
+    def add(key, msg, step):
+        msg.header.episode, msg.header.step = 1, step
+        out.append((key, encode(msg)))
+
+    add(keys.episode(ROBOT), s["EpisodeEvent"], 0)
+    raw = s["RawSensing"]
+    raw.data = {"images": np.zeros((4, 8, 8, 3), np.uint8),
+                "audio": np.sin(np.arange(4000) / 7.0).astype(np.float32),
+                "finger_force": np.linspace(0, 1, 60).reshape(30, 2)}
+    for step in range(n_steps):
+        add(keys.raw(ROBOT, "look"), raw, step)
+        add(keys.features(ROBOT, "v"), s["Features"], step)
+        add(keys.belief(ROBOT), s["BeliefMsg"], step)
+        add(keys.decision(ROBOT), s["Decision"], step + 1)
+    end = s["EpisodeEvent"]
+    end.event, end.reason = "end", "stop"
+    add(keys.episode(ROBOT), end, n_steps)
+    return out
+
+
+def rrd_rows(path) -> tuple[Counter, list]:
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    rows: Counter = Counter()
+    for chunk in reader.stream():
+        if not chunk.is_static:
+            rows[chunk.entity_path] += chunk.num_rows
+    return rows, reader.blueprints()
+
+
+def expect(rows: Counter, n: int, images: int) -> None:
+    for entity in ("/features/v", "/belief/posterior", "/belief/map_probability",
+                   "/belief/entropy", "/planner/gain/grasp", "/planner/gain/hit",
+                   "/planner/gains", "/planner/remaining", "/log/decisions",
+                   "/sensors/look/waveform", "/sensors/look/finger_force"):
+        assert rows[entity] == n, entity
+    assert rows["/log/episodes"] == 2 and rows["/episode/boundary"] == 2
+    for i in range(4):
+        assert rows[f"/camera/look/view{i}"] == images
+    assert rows["/sensors/look/spectrogram"] == images
+
+
+def test_to_rrd_from_a_run_file(tmp_path):
+    t0 = 1_700_000_000_000_000_000
+    with RunWriter(tmp_path / "run.mcap", {"run_id": "t"}) as w:
+        for i, (key, payload) in enumerate(loop_messages()):
+            w.write(key, payload, t0 + i * 100_000_000)  # 0.1 s apart: 0.4 s per step
+        w.write(keys.belief(ROBOT), b"\x81\xa4type\xa6belief", t0 + 10**10)  # invalid
+    counts = to_rrd(RunReader(tmp_path / "run.mcap").records(), tmp_path / "run.rrd", "t",
+                    image_period_s=0.5)
+    assert counts["rejected"] == 1
+    rows, blueprints = rrd_rows(tmp_path / "run.rrd")
+    # images rate limited: steps 0.4 s apart, period 0.5 s -> every other step
+    expect(rows, N_STEPS, images=N_STEPS // 2)
+    assert blueprints, "the blueprint is saved in the .rrd"
+    if RERUN.exists():
+        out = subprocess.run([str(RERUN), "rrd", "verify", str(tmp_path / "run.rrd")],
+                             capture_output=True, text=True, timeout=60,
+                             env={**os.environ, "RERUN_TELEMETRY": "false"})
+        assert out.returncode == 0, out.stderr[-2000:]
+
+
+def test_spectrogram_and_blueprint():
+    sr = 8000
+    t = np.arange(sr) / sr
+    img = spectrogram(np.sin(2 * np.pi * 1000 * t), n_fft=256)
+    assert img.dtype == np.uint8 and img.shape == (129, 61)
+    row = int(np.argmax(img.mean(axis=1)))
+    assert abs((128 - row) * sr / 256 - 1000) <= sr / 256  # the tone's bin is brightest
+    assert blueprint() is not None
+
+
+@pytest.mark.integration
+def test_live_viewer_saves_the_loop(router, start_process, tmp_path):
+    from shared.bus.zbus import ZenohBus
+
+    path = tmp_path / "live.rrd"
+    proc = start_process(saguri_argv(
+        "run", "viewer", "--connect", router, "--set", f"bus.robot={ROBOT}",
+        "--set", f"viewer.path={path}", "--set", "viewer.image_period_s=0",
+        "--set", "viewer.run_id=live_test", "--instance", "viewer_test"), "viewer")
+    proc.wait_for_output("ready", timeout=30)
+    with ZenohBus.open(bus_config(router)) as bus:
+        time.sleep(0.3)
+        for key, payload in loop_messages():
+            bus.publish(key, payload)
+        time.sleep(1.0)
+    assert proc.stop() == 0, proc.output()[-2000:]
+    rows, blueprints = rrd_rows(path)
+    expect(rows, N_STEPS, images=N_STEPS)
+    assert blueprints
+
+
+def test_bad_output_is_a_config_error():
+    from services.viewer.service import ViewerSection, open_recording
+    from shared.config import ConfigError
+
+    with pytest.raises(ConfigError, match="viewer.outputs"):
+        open_recording(ViewerSection(outputs=["screen"]), "x")
