@@ -209,16 +209,22 @@ def _distinct_rows(particles: np.ndarray):
     return uniq, own.ravel(), mult
 
 
-def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
-                seed: int, u0: np.ndarray | None = None) -> GainEstimate:
-    k = particles.shape[0]
+def _distinct(particles: np.ndarray):
     # Recognition particles repeat (integer table counts): the denominator only needs each
     # distinct particle once, weighted by its multiplicity (the same estimate, less work).
+    k = particles.shape[0]
     uniq, own, mult = _distinct_rows(particles)
-    if len(uniq) == 1:
-        return GainEstimate(0.0, 0.0)  # one state: nothing to learn (exactly, not up to rounding)
     if len(uniq) > 0.8 * k:
         uniq, own, mult = particles, np.arange(k), np.ones(k, dtype=np.int64)
+    return uniq, own.astype(np.int64), np.log(mult).astype(np.float32)
+
+
+def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
+                seed: int, u0: np.ndarray | None = None, distinct=None) -> GainEstimate:
+    k = particles.shape[0]
+    uniq, own, log_mult = _distinct(particles) if distinct is None else distinct
+    if len(uniq) == 1:
+        return GainEstimate(0.0, 0.0)  # one state: nothing to learn (exactly, not up to rounding)
     counts, logps = [], []
     for slot, (phi, n) in enumerate(zip(phis, ns, strict=True)):
         u = u0 if slot == 0 and u0 is not None else _uniforms(seed, slot, k, n)
@@ -229,8 +235,7 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     c = counts[0] if len(counts) == 1 else np.hstack(counts)
     lp = logps[0] if len(logps) == 1 else np.vstack(logps)
     terms = np.empty(k)
-    _eq3_terms(c, lp, np.log(mult).astype(np.float32), own.ravel().astype(np.int64),
-               math.log(k), terms)
+    _eq3_terms(c, lp, log_mult, own, math.log(k), terms)
     stderr = float(terms.std(ddof=1) / math.sqrt(k)) if k > 1 else float("inf")
     return GainEstimate(float(terms.mean()), stderr)
 
@@ -276,7 +281,8 @@ def information_gains(belief_or_particles, params, candidates: Iterable[str],
     if not cands:
         return {}
     u0 = _uniforms(seed, 0, particles.shape[0], max(ns))  # shared by all candidates
-    return {m: _joint_gain(particles, [phi], [n], seed, u0)
+    distinct = _distinct(particles)
+    return {m: _joint_gain(particles, [phi], [n], seed, u0, distinct)
             for m, phi, n in zip(cands, phis, ns, strict=True)}
 
 
