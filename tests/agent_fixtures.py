@@ -137,3 +137,30 @@ def compare(decisions, ref) -> None:
         for d, g in zip(ds, r["gains"], strict=False):
             assert {a: x.value for a, x in d.gains.items()} == g
         assert ds[-1].reason == r["stopped"]
+
+
+class launch_agent:
+    """Context manager: launch `processes` of a test deployment on a free loopback port with
+    the real launcher; yields the router endpoint; stops everything on exit."""
+
+    def __init__(self, tmp_dir: Path, sets: list[str], robot: str,
+                 processes=("router", "inference", "planner")):
+        from bus_fixtures import free_port
+
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.path = write_spec(Path(tmp_dir) / "spec.toml", self.endpoint, sets, robot,
+                               processes)
+
+    def __enter__(self) -> str:
+        from services.launcher import Launcher, load_spec
+
+        self.launcher = Launcher(load_spec(self.path))
+        try:
+            self.launcher.start(None)
+        except BaseException:
+            self.launcher.stop()
+            raise
+        return self.endpoint
+
+    def __exit__(self, *exc) -> None:
+        self.launcher.stop()

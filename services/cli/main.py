@@ -18,6 +18,7 @@ COMMAND_MODULES = [
     "services.cli.run",
     "services.cli.launch",
     "services.cli.train",
+    "services.cli.plan",
 ]
 
 

@@ -1,0 +1,87 @@
+"""`saguri plan`: ask a (remote) planner for the next sensing action.
+
+    saguri plan --connect tcp/HOST:7447 --bag v=0,3,0,12,... [--bag h=FILE.csv] [--seed 0]
+
+Each ``--bag MODALITY=COUNTS`` is a comma-separated row of counts or a CSV file holding one
+row. Prints the next action, the IG table with standard errors and the expected remaining
+divergence (``--json``: the reply as JSON). Exit code 1 with a clear message if no planner
+answers within ``--timeout`` or the planner refuses the query.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from services.cli.common import add_bus_arguments, config_from_args
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plan", help="ask a planner (anywhere on the bus) for the next action",
+                       description=__doc__)
+    p.add_argument("--robot", help="robot key chunk (default: the config's bus.robot)")
+    p.add_argument("--bag", action="append", default=[], metavar="MODALITY=COUNTS|FILE",
+                   required=True, help="observed bag of features (repeatable)")
+    p.add_argument("--policy", default="greedy")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--step", type=int, default=1, help="decision step (seeds derive from it)")
+    p.add_argument("--candidates", default=None, help="comma-separated actions to consider")
+    p.add_argument("--samples", type=int, default=None, help="posterior samples K")
+    p.add_argument("--timeout", type=float, default=10.0, help="seconds (default 10)")
+    p.add_argument("--json", action="store_true", help="print the reply as JSON")
+    add_bus_arguments(p)
+    p.set_defaults(func=_run)
+
+
+def parse_bag(item: str) -> tuple[str, np.ndarray]:
+    name, sep, value = item.partition("=")
+    if not sep or not name:
+        raise SystemExit(f"--bag {item!r}: expected MODALITY=COUNTS or MODALITY=FILE")
+    text = Path(value).read_text() if Path(value).is_file() else value
+    rows = [r for r in text.replace("\n", " ").replace(",", " ").split() if r]
+    try:
+        counts = np.array([int(x) for x in rows], dtype=np.int64)
+    except ValueError:
+        raise SystemExit(f"--bag {name}: counts must be integers") from None
+    if counts.size == 0 or np.any(counts < 0):
+        raise SystemExit(f"--bag {name}: needs non-negative integer counts")
+    return name, counts
+
+
+def _run(args) -> int:
+    from shared.bus.base import QueryError
+    from shared.bus.service import request
+    from shared.bus.zbus import ZenohBus
+    from shared.contract import keys
+    from shared.contract import messages as m
+
+    cfg = config_from_args(args)
+    robot = args.robot or cfg.bus.robot
+    obs = dict(parse_bag(b) for b in args.bag)
+    cands = args.candidates.split(",") if args.candidates else None
+    q = m.PlanQuery(header=m.header(robot, "cli/plan", 0, args.step), observation=obs,
+                    policy=args.policy, candidates=cands, seed=args.seed,
+                    n_samples=args.samples)
+    try:
+        with ZenohBus.open(cfg.bus) as bus:
+            reply = request(bus, keys.plan(robot), q, m.PlanReply, args.timeout)
+    except QueryError as e:
+        print(f"saguri plan: {e}", file=sys.stderr)
+        return 1
+    gains = {a: [g.value, g.stderr] for a, g in reply.gains.items()}
+    if args.json:
+        print(json.dumps({"action": reply.action, "policy": reply.policy, "gains": gains,
+                          "remaining": [reply.remaining.value, reply.remaining.stderr],
+                          "n_evals": reply.n_evals, "compute_ms": reply.compute_ms,
+                          "model_id": reply.model_id, "planner": reply.header.source}))
+        return 0
+    print(f"next action: {reply.action or 'stop'}   (policy {reply.policy}, model "
+          f"{reply.model_id}, {reply.compute_ms:.1f} ms on {reply.header.source})")
+    for a, (v, s) in sorted(gains.items(), key=lambda kv: -kv[1][0]):
+        print(f"  {a:8s} IG {v:7.3f} +- {s:.3f} nats")
+    print(f"expected remaining divergence: {reply.remaining.value:.3f} +- "
+          f"{reply.remaining.stderr:.3f} nats")
+    return 0
