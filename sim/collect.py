@@ -59,7 +59,7 @@ def _write_novel(root: Path, counts: dict[str, np.ndarray], labels: np.ndarray) 
     (root / "novel" / "labels.csv").write_text("".join(f"{int(g)}\n" for g in labels))
 
 
-def collect(out, trials: int = 1, seed: int = 0, sizes: dict[str, int] | None = None,
+def collect(out, trials: int = 3, seed: int = 0, sizes: dict[str, int] | None = None,
             progress: bool = True) -> dict:
     """Run all actions on all objects, fit codebooks, write the dataset; returns the metadata."""
     if trials < 1:

@@ -61,11 +61,11 @@ def test_look_shapes(world):
 
 def test_grasp_soft_ball_closes_further(world):
     soft = _do(world, "object01", "grasp").data      # soft ball, 80 mm
-    hard = _do(world, "object03", "grasp").data      # hard ball, 80 mm
+    hard = _do(world, "object02", "grasp").data      # hard ball, 72 mm
     assert soft["finger_pos"].shape == (100, 2) and soft["finger_force"].shape == (100, 2)
     assert soft["time"].shape == (100,) and soft["time"][-1] == pytest.approx(3.0)
     ap_soft, ap_hard = soft["finger_pos"][-1].sum(), hard["finger_pos"][-1].sum()
-    assert ap_hard == pytest.approx(0.080, abs=0.002)   # a rigid ball: its diameter
+    assert ap_hard == pytest.approx(0.072, abs=0.002)   # a rigid ball: its diameter
     assert ap_soft < ap_hard - 0.01                      # the vinyl ball gives by > 1 cm
     assert soft["finger_force"][-1].mean() == pytest.approx(15.0, rel=0.1)
 

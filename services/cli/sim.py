@@ -14,8 +14,8 @@ def register(sub) -> None:
     p = sim_sub.add_parser("collect", help="run look/grasp/hit/shake on the object set, fit "
                            "codebooks, write a dataset in the mhdp-exp1 layout")
     p.add_argument("--out", required=True, type=Path, help="output directory")
-    p.add_argument("--trials", type=int, default=1,
-                   help="observations per action summed into each training row (default 1)")
+    p.add_argument("--trials", type=int, default=3,
+                   help="observations per action summed into each training row (default 3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--sizes", default="v=25,as=25,ah=25,h=5",
                    help="codebook sizes per modality (default: the paper's 25/25/25/5)")

@@ -126,11 +126,12 @@ def _sound(sc, forces: np.ndarray, n_samples: int, rng: np.random.Generator) -> 
         t_b, j_b = _events(series[:, b], dt)
         bell_times.append(t_b)
         bell_imp.append(j_b)
-    sources = [(audio.impulse_train(t_h, j_h, n_samples), sc.object_ir)]
+    object_ir = audio.object_ir(sc.spec, rng)
+    sources = [(audio.impulse_train(t_h, j_h, n_samples), object_ir)]
     if bell_times:
         tb, jb = np.concatenate(bell_times), np.concatenate(bell_imp)
         train = audio.impulse_train(tb, jb, n_samples)
-        sources += [(train, sc.bell_ir), (0.5 * train, sc.object_ir)]
+        sources += [(train, sc.bell_ir), (0.5 * train, object_ir)]
     return audio.render(sources, n_samples, rng)
 
 

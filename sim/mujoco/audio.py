@@ -2,7 +2,7 @@
 
 An impact of impulse J (N s) at time t excites the struck body's modes: a sum of damped
 sinusoids a_k exp(-d_k (t - t0)) sin(2 pi f_k (t - t0)), with f_k = ratio_k * f0,
-f0 = freq_scale / 0.08 m * (0.08 m / size)^0.3,
+f0 = freq_scale / 0.08 m * (0.08 m / size)^0.2,
 and d_k growing with frequency, shaped by the material's contact time (a raised-cosine force
 pulse: soft contacts are long and dull). The microphone adds room noise (pink-ish, fixed level),
 its own white noise, a seeded gain jitter and clips to [-1, 1]. Output: float32 waveform at
@@ -22,7 +22,7 @@ ROOM_NOISE = 0.001          # rms of the room noise (full scale)
 MIC_NOISE = 0.0005
 GAIN = 4.0                  # full scale per (N s) of impulse at unit loudness
 REF_SIZE = 0.08             # m
-SIZE_EXPONENT = 0.3
+SIZE_EXPONENT = 0.2
 BELL_FREQS = (3100.0, 5400.0, 7300.0)
 BELL_DECAY = 60.0
 
@@ -40,8 +40,11 @@ def modal_ir(freqs, decays, amps, contact_time: float, seconds: float = IR_SECON
     return fftconvolve(ir, pulse)[: t.size]
 
 
-def object_ir(spec: ObjectSpec, radius_scale: float = 1.0) -> np.ndarray:
+def object_ir(spec: ObjectSpec, rng: np.random.Generator | None = None) -> np.ndarray:
+    """The object's modal impulse response. With `rng`, the strike varies: where and how the
+    object is struck and held shifts the modes by ~2 % and reweights them (x0.5..1.5)."""
     mat = spec.material
+    radius_scale = 1.0 if rng is None else float(np.exp(rng.normal(0.0, 0.02)))
     # Pitch falls with size, but more weakly than 1/size: wall thickness grows with size.
     size = spec.size * radius_scale
     f0 = mat.freq_scale / REF_SIZE * (REF_SIZE / size) ** SIZE_EXPONENT
@@ -49,6 +52,8 @@ def object_ir(spec: ObjectSpec, radius_scale: float = 1.0) -> np.ndarray:
     freqs = f0 * ratios
     decays = mat.decay * ratios ** 0.7
     amps = mat.loudness / (1.0 + np.arange(ratios.size))
+    if rng is not None:
+        amps = amps * rng.uniform(0.5, 1.5, size=amps.size)
     return modal_ir(freqs, decays, amps, mat.contact_time)
 
 

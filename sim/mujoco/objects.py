@@ -29,9 +29,9 @@ MATERIALS = {
     "vinyl": Material("vinyl", 1200, 9.0, 30.0, 6e-3, 0.6),
     "polyethylene": Material("polyethylene", 950, 45.0, 12.0, 6e-4, 0.9),
     "pet": Material("pet", 1380, 30.0, 9.0, 4e-4, 0.8),
-    "steel": Material("steel", 7850, 95.0, 3.0, 1.5e-4, 1.0),
+    "steel": Material("steel", 7850, 95.0, 4.0, 1.5e-4, 1.0),
     "polypropylene": Material("polypropylene", 900, 40.0, 15.0, 5e-4, 0.8),
-    "stainless": Material("stainless", 8000, 140.0, 1.5, 1e-4, 1.2),
+    "stainless": Material("stainless", 8000, 140.0, 3.0, 1e-4, 1.2),
 }
 
 #: Ratios of the first modes to the fundamental, per shape.
@@ -111,7 +111,7 @@ def _numbered(prefix: str, rows) -> tuple[ObjectSpec, ...]:
 TRAINING = _numbered("object", [
     ("soft_ball", 0.040, 0, RED, 0.06, 1.0),
     ("hard_ball", 0.036, 0, RED, 0.10, 0.6),
-    ("hard_ball", 0.040, 0, YELLOW, 0.12, 0.6),
+    ("hard_ball", 0.038, 0, YELLOW, 0.11, 0.6),
     ("hard_ball", 0.033, 0, BLUE, 0.08, 0.6),
     ("plastic_cup", 0.038, 0.090, WHITE, 0.030, 0.7),
     ("plastic_cup", 0.040, 0.100, CLEAR_BLUE, 0.035, 0.7),
@@ -124,8 +124,8 @@ TRAINING = _numbered("object", [
     ("bottle_empty", 0.035, 0.180, CLEAR_GREEN, 0.035, 0.6),
     ("bottle_empty", 0.030, 0.150, WHITE, 0.028, 0.6),
     ("bottle_bells", 0.032, 0.160, CLEAR_BLUE, 0.030, 0.6, 5),
-    ("bottle_bells", 0.035, 0.180, CLEAR_GREEN, 0.035, 0.6, 6),
-    ("bottle_bells", 0.030, 0.150, WHITE, 0.028, 0.6, 4),
+    ("bottle_bells", 0.035, 0.180, CLEAR_GREEN, 0.035, 0.6, 5),
+    ("bottle_bells", 0.030, 0.150, WHITE, 0.028, 0.6, 5),
 ])
 
 NOVEL = _numbered("novel", [

@@ -46,7 +46,6 @@ class Scene:
         self.head0 = m.vis.headlight.diffuse.copy()
         self.cam0 = m.cam_pos.copy()
         self.cameras = tuple(f"view{k}" for k in range(len(VIEWS)))
-        self.object_ir = audio.object_ir(spec)
         self.bell_ir = audio.bell_ir()
         self._renderer = None
         self.dt = m.opt.timestep
