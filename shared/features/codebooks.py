@@ -7,6 +7,7 @@ each modality m: "m.centers" (K, D), "m.mean" (D,), "m.scale" (D,) float64.
 from __future__ import annotations
 
 import os
+import zipfile
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 
@@ -55,8 +56,11 @@ class Codebooks(dict):
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Codebooks:
-        with np.load(path, allow_pickle=False) as npz:
-            names = [str(m) for m in npz["modalities"]] if "modalities" in npz.files else []
+        try:   # the modality names decide which keys the full, validated load expects
+            with np.load(path, allow_pickle=False) as npz:
+                names = [str(m) for m in npz["modalities"]] if "modalities" in npz.files else []
+        except (ValueError, OSError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+            raise ModelFileError(f"{path}: not a readable codebooks file ({exc})") from exc
         spec = {"modalities": ArraySpec("U", 1)}
         for m in names:
             spec |= {f"{m}.centers": ArraySpec("f", 2), f"{m}.mean": ArraySpec("f", 1),
