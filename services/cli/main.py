@@ -19,6 +19,7 @@ COMMAND_MODULES = [
     "services.cli.launch",
     "services.cli.train",
     "services.cli.plan",
+    "services.cli.experiment",
 ]
 
 

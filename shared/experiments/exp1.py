@@ -1,0 +1,142 @@
+"""The paper's experiment 1 on its real data (method.md section 6).
+
+Train the MHDP on training/ (no labels), then for every test/ object: observe the initial
+modality (vision in the paper), and compare
+  - KL(final || after initial + one action) for the actions of lowest, middle and highest IG
+    at the initial belief, and for the initial modality alone (paper Fig. 3 left);
+  - KL to the final state per step for greedy, lazy greedy and the hindsight best, worst and
+    random-order average over all orders of the remaining actions (paper Fig. 3 right).
+The final state is the posterior with every modality of the test object observed.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+from tqdm import tqdm
+
+from shared.data.dataset import load_dataset
+from shared.experiments.evaluation import ObjectResult, evaluate_object
+from shared.model.metrics import adjusted_rand_index
+from shared.model.mhdp import MHDP
+from shared.model.seeds import derive_seed
+
+KL_ONE_KEYS = ("v_only", "ig_min", "ig_mid", "ig_max")
+STEP_KEYS = ("greedy", "lazy_greedy", "random_average", "best", "worst")
+
+
+class ExperimentError(ValueError):
+    """Bad experiment settings or data unusable for the experiment."""
+
+
+@dataclass(frozen=True)
+class Exp1Config:
+    seed: int = 0
+    initial: str = "v"
+    n_samples: int = 1000           # K: recognition samples = IG particles
+    recognition_burnin: int = 50
+    mhdp: dict = field(default_factory=dict)  # overrides of MHDP's defaults
+    n_features: dict | None = None  # IG observation size N^m per modality (default: the model's)
+
+    def validate(self, modalities) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ExperimentError(f"seed: a non-negative int, got {self.seed!r}")
+        if self.initial not in modalities:
+            raise ExperimentError(f"initial: {self.initial!r} is not a modality of the data "
+                                  f"{list(modalities)}")
+        if len(modalities) < 2:
+            raise ExperimentError("need at least two modalities")
+        for name in ("n_samples", "recognition_burnin"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < (1 if name == "n_samples" else 0):
+                raise ExperimentError(f"{name}: bad value {v!r}")
+
+
+def aggregate(objects: list[ObjectResult]) -> dict:
+    """Per-policy means over objects and the lazy-vs-greedy comparison."""
+    steps = {k: np.mean([o.kl_per_step[k] for o in objects], axis=0).tolist()
+             for k in objects[0].kl_per_step if all(k in o.kl_per_step for o in objects)}
+    evals = {p: int(sum(o.ig_evaluations[p] for o in objects)) for p in ("greedy", "lazy_greedy")}
+    same = [o.orders["greedy"] == o.orders["lazy_greedy"] for o in objects]
+    ms = [t for o in objects for t in o.ig_eval_ms]
+    return {
+        "kl_after_one_action": {k: [o.kl_one_action[k] for o in objects] for k in KL_ONE_KEYS},
+        "kl_after_one_action_mean": {k: float(np.mean([o.kl_one_action[k] for o in objects]))
+                                     for k in KL_ONE_KEYS},
+        "kl_per_step": steps,
+        "kl_auc": {k: float(np.trapezoid(v)) for k, v in steps.items()},
+        "ig_evaluations": evals,
+        "lazy_saving": 1.0 - evals["lazy_greedy"] / evals["greedy"] if evals["greedy"] else 0.0,
+        "greedy_equals_lazy": bool(all(same)),
+        "greedy_equals_lazy_fraction": float(np.mean(same)),
+        "ig_eval_ms_median": float(np.median(ms)) if ms else None,
+        "hindsight": sorted({o.hindsight for o in objects}),
+    }
+
+
+def per_object_table(objects: list[ObjectResult], modalities) -> list[dict]:
+    rows = []
+    for j, o in enumerate(objects):
+        rows.append({"object": j + 1, "gains": o.gains,
+                     "orders": {k: list(v) for k, v in o.orders.items()},
+                     "final_map": int(np.argmax(o.final_posterior)),
+                     "final_posterior": np.round(o.final_posterior, 6).tolist(),
+                     "ig_evaluations": o.ig_evaluations})
+    return rows
+
+
+def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) -> dict:
+    """Run experiment 1 and return the results (JSON-ready dict); nothing is written."""
+    config = config or Exp1Config()
+    t0 = time.perf_counter()
+    ds = load_dataset(data_dir)
+    config.validate(ds.modalities)
+    if ds.test is None:
+        raise ExperimentError(f"{data_dir}: experiment 1 needs a test/ directory")
+    mhdp_kw = {"random_state": derive_seed(config.seed, "mhdp") % 2**31, **config.mhdp}
+    model = MHDP(**mhdp_kw).fit(ds.training)
+    t_fit = time.perf_counter() - t0
+    params = model.params_
+    if config.n_features is not None:
+        nf = [int(config.n_features.get(m, n)) for m, n in
+              zip(params.modalities, params.n_features, strict=True)]
+        params = replace(params, n_features=np.array(nf, dtype=np.int64), model_id="")
+    objects = []
+    bar = tqdm(range(ds.n_objects), desc="exp1 objects", disable=not progress, leave=False)
+    for j in bar:
+        bags = {m: ds.test[m][j] for m in ds.modalities}
+        objects.append(evaluate_object(params, bags, [config.initial], config.seed, j,
+                                       n_samples=config.n_samples,
+                                       n_burnin=config.recognition_burnin))
+    final_map = np.array([np.argmax(o.final_posterior) for o in objects])
+    results = {
+        "experiment": "exp1",
+        "data": str(data_dir),
+        "modalities": list(ds.modalities),
+        "initial": [config.initial],
+        "n_objects": ds.n_objects,
+        "ari": (adjusted_rand_index(ds.labels, model.labels_) if ds.labels is not None
+                else None),
+        "n_categories": int(model.n_categories_),
+        "n_object_categories": int(model.n_object_categories_),
+        "training_labels": model.labels_.tolist(),
+        "test_map_all_modalities": final_map.tolist(),
+        "test_accuracy_all_modalities": float(np.mean(final_map == model.labels_)),
+        **aggregate(objects),
+        "per_object": per_object_table(objects, ds.modalities),
+        "parameters": {
+            "config": asdict(config), "mhdp": model.get_params(),
+            "modality_weights": dict(zip(ds.modalities, params.weights.tolist(), strict=True)),
+            "n_features": dict(zip(ds.modalities, params.n_features.tolist(), strict=True)),
+            "lam": params.lam, "gamma": model.gamma_,
+        },
+        "seeds": {"base": config.seed, "mhdp_random_state": mhdp_kw["random_state"],
+                  "derivation": "derive_seed(seed, 'recognize', object, set) / "
+                                "derive_seed(seed, 'episode', object)"},
+        "model_id": params.model_id,
+        "timing_s": {"fit": t_fit, "total": time.perf_counter() - t0},
+    }
+    results["_objects"] = objects  # for the figures; dropped by the JSON writer
+    return results

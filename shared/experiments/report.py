@@ -1,0 +1,156 @@
+"""results.json and report.md writers, and the checks of the paper's claims.
+
+A claim is {"claim", "value", "target", "passed"}; `exp1_claims` / `synthetic_claims` compute
+them from one run's results, `summarize_seeds` from the medians over several runs.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+TOL = 1e-9  # float slack for "<=" between KL curves that coincide
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items() if not str(k).startswith("_")}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def write_json(path: str | os.PathLike, results: dict) -> Path:
+    """Write `results` (keys starting with "_" dropped) atomically as indented JSON."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(_jsonable(results), indent=1) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def _claim(text: str, value, target: str, passed: bool) -> dict:
+    return {"claim": text, "value": _jsonable(value), "target": target, "passed": bool(passed)}
+
+
+def kl_step_claims(steps: dict, one_mean: dict | None) -> list[dict]:
+    g = np.asarray(steps["greedy"])
+    out = []
+    if one_mean is not None:
+        v = [one_mean[k] for k in ("ig_max", "ig_mid", "ig_min", "v_only")]
+        out.append(_claim("mean KL after one action: IG.max < IG.mid < IG.min < vision only",
+                          dict(zip(("ig_max", "ig_mid", "ig_min", "v_only"), v, strict=True)),
+                          "strictly increasing", all(np.diff(v) > 0)))
+    if "random_average" in steps:
+        r = np.asarray(steps["random_average"])
+        out.append(_claim("greedy <= random average at every step",
+                          {"greedy": g, "random_average": r}, "all steps",
+                          np.all(g <= r + TOL)))
+    if "best" in steps:
+        b = np.asarray(steps["best"])
+        out.append(_claim("greedy <= 1.2 x best + 0.02 at every step",
+                          {"greedy": g, "bound": 1.2 * b + 0.02}, "all steps",
+                          np.all(g <= 1.2 * b + 0.02 + TOL)))
+    return out
+
+
+def exp1_claims(r: dict) -> list[dict]:
+    out = []
+    if r.get("ari") is not None:
+        out.append(_claim("ARI vs labels.csv >= 0.9", r["ari"], ">= 0.9", r["ari"] >= 0.9))
+    acc = r["test_accuracy_all_modalities"]
+    out.append(_claim("test accuracy with all modalities = 1", acc, "1.0", acc == 1.0))
+    out += kl_step_claims(r["kl_per_step"], r["kl_after_one_action_mean"])
+    ev = r["ig_evaluations"]
+    out.append(_claim("lazy greedy: same choices as greedy, no more IG evaluations",
+                      {"same_choices": r["greedy_equals_lazy"], **ev}, "same and <=",
+                      r["greedy_equals_lazy"] and ev["lazy_greedy"] <= ev["greedy"]))
+    return out
+
+
+def synthetic_claims(r: dict) -> list[dict]:
+    auc = r["kl_auc"]
+    out = [_claim("greedy beats random: area under the KL-per-step curve",
+                  {"greedy": auc["greedy"], "random_average": auc["random_average"]},
+                  "greedy < random", auc["greedy"] < auc["random_average"]),
+           _claim("lazy greedy saves >= 40% of IG evaluations", r["lazy_saving"], ">= 0.4",
+                  r["lazy_saving"] >= 0.4)]
+    mass = r["confusing_object"]["final_mass"]
+    out.append(_claim("confusing object: final mass >= 0.3 on each of its two categories",
+                      mass, ">= 0.3 each", min(mass) >= 0.3))
+    return out
+
+
+def summarize_seeds(runs: list[dict], claims_fn) -> dict:
+    """Median over runs of every scalar used by the claims, and the claims on the medians."""
+    med = {}
+    for key in ("ari", "test_accuracy_all_modalities", "lazy_saving", "ig_eval_ms_median"):
+        vals = [r[key] for r in runs if r.get(key) is not None]
+        med[key] = float(np.median(vals)) if vals else None
+    for key in ("kl_after_one_action_mean", "kl_auc", "ig_evaluations"):
+        if key in runs[0]:
+            med[key] = {k: float(np.median([r[key][k] for r in runs])) for k in runs[0][key]}
+    med["kl_per_step"] = {k: np.median([r["kl_per_step"][k] for r in runs], axis=0).tolist()
+                          for k in runs[0]["kl_per_step"]}
+    med["greedy_equals_lazy"] = bool(np.median([r["greedy_equals_lazy"] for r in runs]) >= 0.5)
+    if "confusing_object" in runs[0]:
+        med["confusing_object"] = {"final_mass": np.median(
+            [r["confusing_object"]["final_mass"] for r in runs], axis=0).tolist()}
+    claims = claims_fn(med)
+    return {"n_runs": len(runs), "seeds": [r["seeds"]["base"] for r in runs], "median": med,
+            "claims": claims, "claims_per_seed": [claims_fn(r) for r in runs]}
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k}={_fmt(x)}" for k, x in v.items())
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_fmt(x) for x in v) + "]"
+    return str(v)
+
+
+def claims_table(claims: list[dict]) -> str:
+    lines = ["| claim | value | target | passed |", "|---|---|---|---|"]
+    for c in claims:
+        lines.append(f"| {c['claim']} | {_fmt(c['value'])} | {c['target']} | "
+                     f"{'yes' if c['passed'] else 'NO'} |")
+    return "\n".join(lines)
+
+
+def write_report(path: str | os.PathLike, r: dict, title: str, notes: list[str],
+                 figures: list[str]) -> Path:
+    """A short markdown report: claims, curves, parameters, figures."""
+    lines = [f"# {title}", ""]
+    lines += [f"- {n}" for n in notes] + [""]
+    lines += ["## Claims", "", claims_table(r["claims"]), ""]
+    n = len(r["kl_per_step"]["greedy"])
+    lines += ["## KL to the final state per step (mean over objects)", "",
+              "| policy | " + " | ".join(f"step {s}" for s in range(n)) + " |",
+              "|---|" + "---|" * n]
+    for k, v in r["kl_per_step"].items():
+        lines.append(f"| {k} | " + " | ".join(f"{x:.4f}" for x in v) + " |")
+    lines += ["", "## Numbers", ""]
+    for key in ("ari", "n_categories", "test_accuracy_all_modalities", "ig_evaluations",
+                "lazy_saving", "greedy_equals_lazy", "ig_eval_ms_median", "kl_auc",
+                "kl_after_one_action_mean", "model_id", "timing_s"):
+        if key in r:
+            lines.append(f"- `{key}`: {_fmt(r[key])}")
+    lines += ["", "## Parameters", "", "```json", json.dumps(_jsonable(r["parameters"]),
+                                                               indent=1), "```", ""]
+    lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures] + [""]
+    path = Path(path)
+    path.write_text("\n".join(lines))
+    return path
