@@ -20,6 +20,7 @@ COMMAND_MODULES = [
     "services.cli.train",
     "services.cli.plan",
     "services.cli.experiment",
+    "services.cli.demo",
 ]
 
 
