@@ -18,7 +18,6 @@ import socket
 import threading
 import time
 from dataclasses import dataclass, field
-from datetime import UTC, datetime
 from pathlib import Path
 
 import msgspec
@@ -30,6 +29,7 @@ from shared.config import ConfigError, as_dict
 from shared.contract import encode, keys
 from shared.contract import messages as m
 from shared.recording import RunWriter
+from shared.recording.format import run_id
 from shared.recording.writer import COMPRESSION
 
 log = logging.getLogger("saguri.recorder")
@@ -39,7 +39,7 @@ log = logging.getLogger("saguri.recorder")
 class RecorderSection:
     path: str = ""  # run file; "" -> <dir>/<run_id>.mcap
     dir: str = "runs"
-    run_id: str = ""  # "" -> UTC time and pid, e.g. 20250101T120000Z_p1234
+    run_id: str = ""  # "" -> $SAGURI_RUN_ID, else UTC time and pid (20250101t120000z_p42)
     keys: list[str] = field(default_factory=lambda: [keys.ALL])  # what to record
     chunk_kb: int = 64  # chunk size: a killed recorder loses at most the open chunk
     flush_s: float = 0.2  # ... and an open chunk is closed after this long
@@ -52,12 +52,6 @@ class RecorderSection:
 @dataclass
 class RecorderConfig(AgentConfig):
     recorder: RecorderSection = field(default_factory=RecorderSection)
-
-
-def default_run_id() -> str:
-    import os
-
-    return datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ") + f"_p{os.getpid()}"
 
 
 def _file_sha256(path: Path) -> str:
@@ -107,8 +101,10 @@ class Recorder(Service):
             raise ConfigError("recorder: chunk_kb >= 1, flush_s > 0, rotate_mb >= 0 and "
                               "queue_size >= 1 needed")
         self.inbox = queue.Queue(maxsize=rc.queue_size)
-        self.run_id = keys.chunk(rc.run_id, "recorder.run_id") if rc.run_id else \
-            default_run_id().lower()
+        try:
+            self.run_id = run_id(rc.run_id)
+        except ValueError as e:
+            raise ConfigError(f"recorder.run_id: {e}") from None
         self.path = Path(rc.path) if rc.path else Path(rc.dir) / f"{self.run_id}.mcap"
         self.config_file, self.sets = config_file, list(sets)
         self.writer: RunWriter | None = None

@@ -19,6 +19,7 @@ from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
 from shared.config import ConfigError
 from shared.contract import codec, keys
+from shared.recording.format import run_id
 
 log = logging.getLogger("saguri.viewer")
 OUTPUTS = ("save", "spawn", "connect", "serve")
@@ -30,7 +31,7 @@ class ViewerSection:
     outputs: list[str] = field(default_factory=lambda: ["save"])  # save|spawn|connect|serve
     path: str = ""  # .rrd of "save"; "" -> <dir>/<run_id>.rrd
     dir: str = "runs"
-    run_id: str = ""  # rerun recording id; "" -> UTC time and pid
+    run_id: str = ""  # rerun recording id; "" -> $SAGURI_RUN_ID, else UTC time and pid
     url: str = "rerun+http://127.0.0.1:9876/proxy"  # "connect" target
     bind: str = "127.0.0.1"  # "serve": loopback only unless changed
     port: int = 9876  # "serve" and "spawn" port
@@ -85,12 +86,11 @@ class ViewerService(Service):
         vc = self.cfg.viewer
         if vc.image_period_s < 0:
             raise ConfigError("viewer.image_period_s must be >= 0")
-        import os
-        from datetime import UTC, datetime
-
-        run_id = vc.run_id or datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ").lower() + \
-            f"_p{os.getpid()}"
-        self.rec, self.path = open_recording(vc, run_id)
+        try:
+            rid = run_id(vc.run_id)
+        except ValueError as e:
+            raise ConfigError(f"viewer.run_id: {e}") from None
+        self.rec, self.path = open_recording(vc, rid)
         self.logger = LoopLogger(self.rec, vc.image_period_s)
         self.subscribe(keys.robot_all(self.robot), codec.ANY_MESSAGE, self.on_message)
         log.info("viewing robot %s -> %s", self.robot, ", ".join(

@@ -124,6 +124,23 @@ def unpack_meta(name: str, entries: dict[str, str]) -> dict[str, Any]:
     return out
 
 
+_RUN_ID = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
+
+
+def run_id(given: str = "") -> str:
+    """The run id: ``given``, else $SAGURI_RUN_ID (so the recorder and the viewer launched
+    together name their files alike), else the UTC time and pid (``20250101t120000z_p42``)."""
+    import os
+    from datetime import UTC, datetime
+
+    rid = given or os.environ.get("SAGURI_RUN_ID", "")
+    if not rid:
+        rid = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ").lower() + f"_p{os.getpid()}"
+    if not _RUN_ID.match(rid):
+        raise ValueError(f"run id {rid!r}: use letters, digits, '_', '-' and '.'")
+    return rid
+
+
 _PART = re.compile(r"^(?P<stem>.+)\.(?P<n>[1-9][0-9]*)$")
 
 

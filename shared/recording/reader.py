@@ -85,7 +85,12 @@ class RunFile:
             fh.seek(8)
             complete, self.complete = self.complete, False
             first = self._next(fh, 8)
+            if first is not None:  # the run metadata is written right after the header
+                second = self._next(fh, 8 + 9 + len(first[1]))
+                if second is not None and second[0] == Opcode.METADATA:
+                    self._side_record(*second)
             self.complete = complete
+            self.truncated = ""
         if first is None:
             raise f.RunFileError(f"{self.path}: truncated before its MCAP header")
         self._check_header(*first)
