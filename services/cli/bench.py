@@ -10,6 +10,7 @@ import importlib
 
 BENCHES = {
     "sim": "services.bench.sim",
+    "model": "services.bench.model",
     # name: module
 }
 

@@ -1,0 +1,173 @@
+"""`saguri bench model`: the statistics core against tomotopy's HDP, single-threaded.
+
+Gibbs throughput (token updates per second per core) of our MHDP sampler and of
+tomotopy.HDPModel on the same corpus (synthetic: 63 objects x 20 modalities x 200 features;
+and the paper's real data when present; for tomotopy the modalities share one vocabulary),
+recognition of one object against tomotopy's `infer`, information-gain time per modality at
+K = 100 / 1000 / 10000 particles (20 categories, 25 bins), and one 20-modality greedy step.
+Every number is the median of `--runs` (>= 5) runs. tomotopy is a benchmark-only extra.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+
+import numpy as np
+
+HELP = "MHDP Gibbs / recognition / information-gain timings vs tomotopy HDP (single thread)"
+WEIGHTS_EXP1 = {"v": 170, "as": 170, "ah": 170, "h": 50}
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--runs", type=int, default=5, help="runs per measurement (>= 5)")
+    p.add_argument("--iters", type=int, default=50, help="Gibbs sweeps per timed run")
+    p.add_argument("--data", default=None, help="experiment-1 data dir (default: the shared one)")
+    p.add_argument("--out", default=None, help="also write the numbers as JSON here")
+
+
+def _median(fn, runs: int) -> float:
+    times = []
+    for i in range(runs):
+        t = time.perf_counter()
+        fn(i)
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def synthetic_corpus(seed=0, n_types=21, per_type=3, n_mod=20, vocab=25, n_feat=200):
+    rng = np.random.default_rng(seed)
+    theta = rng.dirichlet(np.full(vocab, 0.3), size=(n_mod, n_types))
+    types = np.repeat(np.arange(n_types), per_type)
+    return {f"m{m:02d}": np.stack([rng.multinomial(n_feat, theta[m, t]) for t in types])
+            for m in range(n_mod)}
+
+
+def _docs(X):
+    mods = list(X)
+    n_obj = next(iter(X.values())).shape[0]
+    return [[f"{m}_{v}" for m in mods for v in np.repeat(np.arange(X[m].shape[1]), X[m][j])]
+            for j in range(n_obj)]
+
+
+def _ours_tokens_per_s(X, weights, runs, iters, block_moves=True, burnin=30):
+    """Steady-state sweeps: time(burnin + iters sweeps) - time(burnin sweeps), same seed."""
+    from shared.model.mhdp import MHDP
+
+    def fit(n_iter, seed):
+        return MHDP(modality_weights=weights, n_iter=n_iter, n_burnin=n_iter - 1, n_chains=1,
+                    block_moves=block_moves, random_state=seed).fit(X)
+
+    model = fit(burnin + iters, 0)  # compile / load the kernels
+    n_tok = 0.0
+    for m, w in zip(model.modalities_, model.params_.weights, strict=True):
+        totals = X[m].sum(axis=1)
+        n_tok += float(np.sum(np.where(totals > 0, w, 0)) if w > 0 else totals.sum())
+    diffs = []
+    for i in range(runs):
+        t0 = time.perf_counter()
+        fit(burnin, i)
+        t1 = time.perf_counter()
+        fit(burnin + iters, i)
+        t2 = time.perf_counter()
+        diffs.append((t2 - t1) - (t1 - t0))
+    return n_tok * iters / statistics.median(diffs), model
+
+
+def _tomotopy_tokens_per_s(docs, runs, iters):
+    import tomotopy as tp
+    times = []
+    model = None
+    for i in range(runs):
+        model = tp.HDPModel(alpha=1.0, eta=1.0, gamma=1.0, seed=i, min_cf=0)
+        model.optim_interval = 0
+        for d in docs:
+            model.add_doc(d)
+        model.train(30, workers=1)  # the same burn-in as ours
+        t = time.perf_counter()
+        model.train(iters, workers=1)
+        times.append(time.perf_counter() - t)
+    return sum(len(d) for d in docs) * iters / statistics.median(times), model
+
+
+def _tomotopy_infer_ms(model, doc, runs, iters=100):
+    doc_obj = model.make_doc(doc)
+    model.infer(doc_obj, iterations=iters, workers=1)
+    return 1000 * _median(lambda i: model.infer(model.make_doc(doc), iterations=iters, workers=1,
+                                                 ), runs)
+
+
+def _recognition_ms(params, obs, runs, **kw):
+    from shared.model.recognition import recognize
+    recognize(params, obs, **kw)
+    return 1000 * _median(lambda i: recognize(params, obs, seed=i, **kw), runs)
+
+
+def _ig_numbers(runs):
+    from shared.model.infogain import information_gain, information_gains
+    from shared.model.params import ModelParams
+    rng = np.random.default_rng(1)
+    n_cat, vocab, n_mod = 20, 25, 20
+    mods = tuple(f"m{m:02d}" for m in range(n_mod))
+    phi = tuple(np.vstack([rng.dirichlet(np.full(vocab, 0.3), n_cat), np.full(vocab, 1 / vocab)])
+                for _ in mods)
+    beta = np.append(rng.dirichlet(np.ones(n_cat)) * 0.99, 0.01)
+    params = ModelParams(mods, phi, beta, 1.0, np.full(n_mod, 200.0), np.full(n_mod, 200))
+    ig_ms = {}
+    for k in (100, 1000, 10000):
+        parts = rng.dirichlet(np.full(n_cat + 1, 0.3), size=k)
+        information_gain(parts, phi[0], 200, seed=0)
+        ig_ms[str(k)] = 1000 * _median(
+            lambda i, p=parts: information_gain(p, phi[i % n_mod], 200, seed=i), runs)
+    parts = rng.dirichlet(np.full(n_cat + 1, 0.3), size=1000)
+    information_gains(parts, params, mods, seed=0)
+    greedy = 1000 * _median(lambda i: information_gains(parts, params, mods, seed=i), runs)
+    return ig_ms, greedy
+
+
+def run(args) -> int:
+    from shared.data.dataset import default_data_dir, load_dataset
+    runs, iters = max(int(args.runs), 5), max(int(args.iters), 2)
+    X = synthetic_corpus()
+    docs = _docs(X)
+    res: dict = {"runs": runs, "sweeps_per_run": iters, "threads": 1,
+                 "corpus": "synthetic 63 objects x 20 modalities x 200 features, 25 bins"}
+    res["gibbs_tokens_per_s"], model = _ours_tokens_per_s(X, 200, runs, iters)
+    res["gibbs_tokens_per_s_no_block_moves"], _ = _ours_tokens_per_s(X, 200, runs, iters, False)
+    res["tomotopy_hdp_tokens_per_s"], tmodel = _tomotopy_tokens_per_s(docs, runs, iters)
+    res["tomotopy_hdp_topics"] = int(tmodel.live_k)
+    res["n_categories"] = model.n_categories_
+    res["gibbs_ratio"] = res["gibbs_tokens_per_s"] / res["tomotopy_hdp_tokens_per_s"]
+    obs = {m: X[m][0] for m in X}
+    res["recognition_ms"] = _recognition_ms(model.params_, obs, runs)
+    res["recognition_ms_100_sweeps"] = _recognition_ms(model.params_, obs, runs,
+                                                       n_burnin=20, n_samples=80)
+    res["tomotopy_infer_ms"] = _tomotopy_infer_ms(tmodel, docs[0], runs)
+    res["recognition_ratio"] = res["recognition_ms"] / res["tomotopy_infer_ms"]
+    res["recognition_ratio_100_sweeps"] = (res["recognition_ms_100_sweeps"]
+                                           / res["tomotopy_infer_ms"])
+    try:
+        ds = load_dataset(args.data or default_data_dir())
+        real = {}
+        real["gibbs_tokens_per_s"], rmodel = _ours_tokens_per_s(ds.training, WEIGHTS_EXP1,
+                                                                runs, 100)
+        real["tomotopy_hdp_tokens_per_s"], rt = _tomotopy_tokens_per_s(
+            _docs(ds.training), runs, 100)
+        real["gibbs_ratio"] = real["gibbs_tokens_per_s"] / real["tomotopy_hdp_tokens_per_s"]
+        obs = {m: ds.test[m][0] for m in ds.modalities}
+        real["recognition_ms"] = _recognition_ms(rmodel.params_, obs, runs)
+        real["tomotopy_infer_ms"] = _tomotopy_infer_ms(rt, _docs(ds.test)[0], runs)
+        res["real_data"] = real
+    except (OSError, ValueError) as exc:
+        res["real_data"] = f"skipped: {exc}"
+    try:
+        res["ig_ms"], res["greedy_step_ms_20"] = _ig_numbers(runs)
+    except ImportError as exc:
+        res["ig_ms"] = res["greedy_step_ms_20"] = f"skipped: {exc}"
+    text = json.dumps(res, indent=2)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(text + "\n")
+    return 0
