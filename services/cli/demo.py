@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 import threading
 import time
@@ -87,6 +88,8 @@ def _run(args) -> int:
     except ConfigError as e:
         print(f"demo: {e}", file=sys.stderr)
         return 2
+    run_id = time.strftime("demo_%Y%m%dt%H%M%Sz", time.gmtime())
+    os.environ["SAGURI_RUN_ID"] = run_id  # recorder/viewer name their files after it
     launcher = Launcher(spec)
     stop = threading.Event()
     collector = None
@@ -113,4 +116,6 @@ def _run(args) -> int:
     print_report(collector, meta, timings={"model": t_model, "launch": t_launch,
                                            "episodes": t_run,
                                            "total": time.perf_counter() - t0})
+    for f in sorted(Path("runs").glob(f"{run_id}.*")):
+        print(f"run file: {f}")
     return 0 if ok else 1
