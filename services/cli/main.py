@@ -21,6 +21,7 @@ COMMAND_MODULES = [
     "services.cli.plan",
     "services.cli.experiment",
     "services.cli.demo",
+    "services.cli.replay",
 ]
 
 
