@@ -11,6 +11,7 @@ import importlib
 BENCHES = {
     "sim": "services.bench.sim",
     "model": "services.bench.model",
+    "loop": "services.bench.loop",
     "record": "services.bench.record",
     # name: module
 }
