@@ -23,8 +23,8 @@ def add_arguments(p) -> None:
     p.add_argument("--messages", type=int, default=20000, help="messages of the throughput run")
     p.add_argument("--image-every", type=int, default=10,
                    help="every n-th message is a 4 x 64x64 RGB look (49 KB), the rest small")
-    p.add_argument("--objects", type=int, default=8, help="episodes per loop measurement")
-    p.add_argument("--rounds", type=int, default=2, help="loop runs with and without recorder")
+    p.add_argument("--objects", type=int, default=10, help="episodes per loop measurement")
+    p.add_argument("--rounds", type=int, default=3, help="loop runs with and without recorder")
     p.add_argument("--samples", type=int, default=300, help="posterior samples of the loop")
     p.add_argument("--model", default="", help="model dir for the loop (default: train one)")
     p.add_argument("--skip-loop", action="store_true", help="only throughput and replay")
@@ -82,7 +82,8 @@ def _messages(n: int, image_every: int) -> list[tuple[str, bytes]]:
     small = m.Features(header=h(0), object_id="object01", action="grasp", modality="h",
                        counts=np.arange(50))
     look = m.RawSensing(header=h(0), object_id="object01", action="look", modality="v",
-                        duration_s=2.0, data={"images": np.zeros((4, 64, 64, 3), np.uint8)})
+                        duration_s=2.0, data={"images": np.random.default_rng(0).integers(
+                            0, 256, (4, 64, 64, 3), dtype=np.uint8)})  # incompressible
     out = []
     for i in range(n):
         msg = look if image_every and i % image_every == 0 else small

@@ -71,9 +71,9 @@ def publish_run(bus, records, speed: float = 1.0, progress: bool = True) -> dict
         except k.KeyExprError:
             skipped += 1  # off-contract keys have no QoS to publish with
             continue
+        if t0_rec is None:
+            t0_rec, t0 = r.log_time_ns, time.monotonic()
         if speed > 0:
-            if t0_rec is None:
-                t0_rec, t0 = r.log_time_ns, time.monotonic()
             wait = t0 + (r.log_time_ns - t0_rec) / 1e9 / speed - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
