@@ -104,20 +104,32 @@ def _query(world, i: int):
                               observation={"v": bag}, seed=i))
 
 
-def _overhead(bus, world, n: int) -> dict:
+def _belief_query(i: int, n_cat: int, k: int = 64):
+    from shared.contract import encode
+    from shared.contract import messages as m
+
+    rng = np.random.default_rng(i)
+    parts = rng.dirichlet(np.ones(n_cat), size=k)
+    b = m.BeliefState(observed=["v"], posterior=parts.mean(axis=0), particles=parts)
+    return encode(m.PlanQuery(header=m.header(ROBOT, "bench/query", 0, 1), belief=b, seed=i))
+
+
+def _overhead(bus, world, n: int, small: int = 0) -> dict:
+    """Round trip minus compute; ``small`` = C+1: tiny belief queries (64 particles)."""
     from shared.contract import decode, keys
     from shared.contract import messages as m
 
     over, rtt = [], []
     for i in range(n):
-        payload = _query(world, i)
+        payload = _belief_query(i, small) if small else _query(world, i)
         t0 = time.perf_counter()
         reply = decode(bus.query(keys.plan(ROBOT), payload, 10.0)[0], m.PlanReply)
         dt = (time.perf_counter() - t0) * 1e3
         rtt.append(dt)
         over.append(dt - reply.compute_ms)
-    return {"query_rtt_ms_median": statistics.median(rtt),
-            "query_overhead_ms_median": statistics.median(over)}
+    tag = "_small" if small else ""
+    return {f"query_rtt_ms_median{tag}": statistics.median(rtt),
+            f"query_overhead_ms_median{tag}": statistics.median(over)}
 
 
 def _throughput(bus, world, clients: int, seconds: float) -> dict:
@@ -172,6 +184,8 @@ def run(args) -> int:
             _overhead(bus, world, 10)  # warm up (numba caches, routes)
             result |= _live_latency(bus, world, args.episodes)
             result |= _overhead(bus, world, args.queries)
+            n_cat = len(json.loads((model / "train.json").read_text())["category_groups"]) + 1
+            result |= _overhead(bus, world, args.queries, small=n_cat)
             one = _throughput(bus, world, args.clients, args.seconds)
             second = Launcher(load_spec(_spec(tmp / "b.toml", endpoint, sets, ["planner_b"],
                                               False)))
