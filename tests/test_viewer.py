@@ -132,3 +132,38 @@ def test_bad_output_is_a_config_error():
 
     with pytest.raises(ConfigError, match="viewer.outputs"):
         open_recording(ViewerSection(outputs=["screen"]), "x")
+
+
+@pytest.mark.integration
+def test_demo_writes_the_run_file_and_its_rrd(tmp_path, exp1_dir):
+    """`saguri demo` (dataset world, on a free port) leaves runs/<id>.mcap and runs/<id>.rrd:
+    rerun's reader finds one decision row per recorded decision, one posterior per belief."""
+    from bus_fixtures import REPO, free_port
+
+    from shared.recording import read_run
+
+    port = free_port()
+    (tmp_path / "config").mkdir()
+    (tmp_path / "config" / "local.toml").write_text(
+        (REPO / "deploy" / "config" / "local.toml").read_text())
+    spec = (REPO / "deploy" / "local.toml").read_text().replace("127.0.0.1:7447",
+                                                                 f"127.0.0.1:{port}")
+    (tmp_path / "spec.toml").write_text(spec)
+    out = subprocess.run(saguri_argv("demo", "--world", "dataset", "--data", str(exp1_dir),
+                                     "--objects", "object02,object07", "--samples", "200",
+                                     "--iters", "40", "--chains", "1", "--spec",
+                                     str(tmp_path / "spec.toml"), "--cache",
+                                     str(tmp_path / "cache")),
+                         cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert out.returncode == 0, out.stderr[-3000:]
+    mcaps = list((tmp_path / "runs").glob("*.mcap"))
+    assert len(mcaps) == 1
+    records, reader = read_run(mcaps[0])
+    assert not reader.truncated
+    kinds = Counter(r.message_type for r in records)
+    rows, blueprints = rrd_rows(mcaps[0].with_suffix(".rrd"))
+    assert blueprints and kinds["Decision"] >= 3
+    assert rows["/log/decisions"] == rows["/planner/remaining"] == kinds["Decision"]
+    assert rows["/belief/posterior"] == kinds["BeliefMsg"]
+    assert rows["/log/episodes"] == kinds["EpisodeEvent"] == 4
