@@ -11,6 +11,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 ONE_ACTION = (("v_only", "initial only"), ("ig_min", "IG.min"), ("ig_mid", "IG.mid"),
               ("ig_max", "IG.max"))
@@ -47,6 +48,7 @@ def kl_per_step(steps: dict, path: str | os.PathLike, title: str = "") -> Path:
             y = np.asarray(steps[key], dtype=float)
             ax.plot(np.arange(y.size), y, label=label, color=color, marker=marker,
                     linestyle="--" if key == "lazy_greedy" else "-")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("number of actions after the initial observation")
     ax.set_ylabel("mean KL(final || current) [nats]")
     ax.set_title(title or "KL to the final state per step")
@@ -60,7 +62,8 @@ def posterior_over_steps(posteriors: dict, categories: tuple[int, int], orders: 
     """Fig. 4: the two-category object's category posterior after each step, greedy vs
     random, as heat maps (category x step); its two reference categories are marked."""
     names = [k for k in ("greedy", "random_0") if k in posteriors]
-    fig, axes = plt.subplots(1, len(names) + 1, figsize=(4.2 * (len(names) + 1), 4))
+    fig, axes = plt.subplots(1, len(names) + 1, figsize=(5.2 * (len(names) + 1), 4.2),
+                             layout="constrained")
     for ax, name in zip(axes, names, strict=False):
         post = np.asarray(posteriors[name])
         im = ax.imshow(post.T, aspect="auto", origin="lower", cmap="viridis", vmin=0, vmax=1)
@@ -69,7 +72,9 @@ def posterior_over_steps(posteriors: dict, categories: tuple[int, int], orders: 
         ax.set_title(f"{'greedy' if name == 'greedy' else 'random order'}")
         ax.set_xlabel("step")
         ax.set_ylabel("category")
-        fig.colorbar(im, ax=ax, fraction=0.05)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        fig.colorbar(im, ax=ax, fraction=0.05, label="P(category)")
     ax = axes[-1]
     for name, style in zip(names, ("-", "--"), strict=False):
         post = np.asarray(posteriors[name])
@@ -78,6 +83,7 @@ def posterior_over_steps(posteriors: dict, categories: tuple[int, int], orders: 
                     label=f"{'greedy' if name == 'greedy' else 'random'}: category {c}")
     ax.axhline(0.3, color="gray", lw=0.8)
     ax.set_ylim(0, 1)
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("step")
     ax.set_ylabel("posterior mass")
     ax.set_title("mass on the two reference categories")

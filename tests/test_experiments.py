@@ -1,0 +1,118 @@
+"""Experiments end to end: exp1 on the paper's data (one seed) and a small synthetic exp2,
+through the `saguri experiment` command; results.json keys/values, claims, PNG figures."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from services.cli.main import main
+from shared.experiments.figures import is_png
+from shared.experiments.report import exp1_claims, kl_step_claims, summarize_seeds
+
+EXP1_KEYS = {"ari", "n_categories", "test_accuracy_all_modalities", "kl_after_one_action",
+             "kl_per_step", "ig_evaluations", "ig_eval_ms_median", "greedy_equals_lazy",
+             "parameters", "seeds", "model_id", "claims", "figures"}
+
+
+@pytest.fixture(scope="module")
+def exp1(exp1_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp1")
+    assert main(["experiment", "exp1", "--data", str(exp1_dir), "--out", str(out),
+                 "--seed", "0", "--samples", "500", "--quiet"]) == 0
+    return out, json.loads((out / "results.json").read_text())
+
+
+@pytest.mark.slow
+def test_exp1_results_file(exp1):
+    out, r = exp1
+    assert EXP1_KEYS <= set(r)
+    assert r["initial"] == ["v"] and r["n_objects"] == 17
+    assert set(r["kl_after_one_action"]) == {"v_only", "ig_min", "ig_mid", "ig_max"}
+    assert all(len(v) == 17 for v in r["kl_after_one_action"].values())
+    assert set(r["kl_per_step"]) == {"greedy", "lazy_greedy", "random_average", "best", "worst"}
+    steps = {k: np.array(v) for k, v in r["kl_per_step"].items()}
+    for v in steps.values():
+        assert v.shape == (4,) and v[-1] == 0.0  # after all actions = the final state
+    assert np.all(steps["best"] <= steps["random_average"] + 1e-12)
+    assert np.all(steps["random_average"] <= steps["worst"] + 1e-12)
+    assert r["ig_evaluations"]["greedy"] == 17 * (3 + 2 + 1)
+    assert 0 < r["ig_eval_ms_median"] < 1000  # paper: one IG evaluation well under a second
+    assert r["parameters"]["config"]["n_samples"] == 500 and r["seeds"]["base"] == 0
+    assert r["claims"] == exp1_claims(r)
+    for name in r["figures"]:
+        assert is_png(out / name)
+    assert {"kl_after_one_action.png", "kl_per_step.png"} <= set(r["figures"])
+    assert (out / "report.md").read_text().startswith("# Experiment 1")
+
+
+@pytest.mark.slow
+def test_exp1_paper_claims(exp1):
+    _, r = exp1
+    assert r["ari"] >= 0.9
+    assert r["n_categories"] >= 6
+    one = r["kl_after_one_action_mean"]
+    # Fig. 3 left: the highest-IG action brings the posterior closest to the final state.
+    assert one["ig_max"] < one["v_only"] and one["ig_max"] < one["ig_min"]
+    steps = {k: np.array(v) for k, v in r["kl_per_step"].items()}
+    # Fig. 3 right: greedy at or below the random-order average at every step.
+    assert np.all(steps["greedy"] <= steps["random_average"] + 1e-9)
+    assert steps["greedy"][1] < steps["random_average"][1]
+    # lazy greedy never needs more IG evaluations than greedy
+    assert r["ig_evaluations"]["lazy_greedy"] <= r["ig_evaluations"]["greedy"]
+
+
+def test_claims_on_a_constructed_result():
+    steps = {"greedy": [1.0, 0.3, 0.0], "random_average": [1.0, 0.5, 0.0],
+             "best": [1.0, 0.25, 0.0]}
+    one = {"ig_max": 0.3, "ig_mid": 0.4, "ig_min": 0.6, "v_only": 1.0}
+    assert all(c["passed"] for c in kl_step_claims(steps, one))
+    bad = dict(steps, greedy=[1.0, 0.6, 0.0])
+    assert [c["passed"] for c in kl_step_claims(bad, dict(one, ig_mid=0.2))] == [False] * 3
+    runs = [{"ari": a, "test_accuracy_all_modalities": 1.0, "kl_after_one_action_mean": one,
+             "kl_per_step": steps, "ig_evaluations": {"greedy": 6, "lazy_greedy": 5},
+             "greedy_equals_lazy": True, "seeds": {"base": s}} for s, a in enumerate([0.8, 1, 1])]
+    summary = summarize_seeds(runs, exp1_claims)
+    assert summary["median"]["ari"] == 1.0 and summary["seeds"] == [0, 1, 2]
+    assert all(c["passed"] for c in summary["claims"])
+    assert not summary["claims_per_seed"][0][0]["passed"]  # ARI 0.8 on seed 0
+
+
+@pytest.mark.slow
+def test_synthetic_small(tmp_path):
+    out = tmp_path / "syn"
+    assert main(["experiment", "synthetic", "--seed", "0", "--out", str(out), "--objects", "8",
+                 "--hindsight-objects", "1", "--random-orders", "3", "--samples", "200",
+                 "--quiet"]) == 0
+    r = json.loads((out / "results.json").read_text())
+    assert len(r["modalities"]) == 20 and r["n_objects"] == 63
+    assert len(r["evaluated_objects"]) == 8
+    assert r["ari"] >= 0.9
+    assert all(len(v) == 20 for v in r["kl_per_step"].values())
+    claims = {c["claim"]: c["passed"] for c in r["claims"]}
+    assert all(claims.values()), r["claims"]
+    assert r["kl_auc"]["greedy"] < r["kl_auc"]["random_average"]
+    assert r["lazy_saving"] >= 0.4
+    conf = r["confusing_object"]
+    assert conf["object"] == r["evaluated_objects"][0]
+    assert min(conf["final_mass"]) >= 0.3
+    mass = np.array(conf["mass_per_step"]["greedy"])
+    assert mass.shape == (20, 2) and np.allclose(mass[-1], conf["final_mass"])
+    names = set(r["figures"])
+    assert {"confusing_posterior.png", "kl_per_step.png", "kl_per_step_hindsight.png"} <= names
+    for name in names:
+        assert is_png(out / name)
+
+
+def test_bad_arguments(tmp_path, exp1_dir):
+    from shared.experiments.exp1 import Exp1Config, ExperimentError, run_exp1
+    from shared.experiments.synthetic import SyntheticConfig, run_synthetic
+
+    with pytest.raises(ExperimentError, match="initial"):
+        run_exp1(exp1_dir, Exp1Config(initial="x"), progress=False)
+    with pytest.raises(ExperimentError, match="n_random_orders"):
+        run_synthetic(SyntheticConfig(n_random_orders=0), progress=False)
+    with pytest.raises(SystemExit):
+        main(["experiment", "exp1", "--out", str(tmp_path)])  # --data is required
