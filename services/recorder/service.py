@@ -191,20 +191,21 @@ class Recorder(Service):
         self.writer.maybe_flush()
         now = time.monotonic()
         for mid, st in self._models.items():
-            if st.get("done") or st["tries"] >= 3 or now < st["next"]:
+            if st.get("done") or st["tries"] >= 20 or now < st["next"]:
                 continue
             self._fetch_model(mid, st)
             break  # at most one query per tick
 
     def _fetch_model(self, mid: str, st: dict) -> None:
         st["tries"] += 1
-        st["next"] = time.monotonic() + 5.0
+        st["next"] = time.monotonic() + 0.5  # inference may not serve models yet
         try:
             reply = self.request(keys.model(st["robot"]), m.ModelQuery(
                 header=self.header(), model_id=mid), m.ModelReply, timeout=2.0)
         except QueryError as e:
             self.counters["model_fetch_failed"] += 1
-            log.info("model %s not attached (try %d): %s", mid, st["tries"], e)
+            (log.info if st["tries"] in (1, 20) else log.debug)(
+                "model %s not attached (try %d): %s", mid, st["tries"], e)
             return
         h = hashlib.sha256()
         for a in (*reply.phi, reply.beta, reply.weights, reply.n_features):
