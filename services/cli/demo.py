@@ -1,12 +1,13 @@
 """`saguri demo`: the whole agent on one machine, on objects it has never seen.
 
 Trains a model (or reuses the one cached under ``--cache``, keyed by the training settings),
-launches ``deploy/local.toml`` (router, features, inference, planner, recorder, sim driver)
-with the real launcher, lets the sim driver run one active-perception episode per object of the
-world's test split (MuJoCo: the 14 novel instances), and prints per object: the true category,
-the actions chosen in order with their information gain, the final posterior's top two, whether
-the MAP category is right, and the planner's time per decision; then accuracy and the mean
-number of actions.
+launches ``deploy/local.toml`` (router, features, inference, planner, recorder, viewer, sim
+driver) with the real launcher, lets the sim driver run one active-perception episode per object
+of the world's test split (MuJoCo: the 14 novel instances), and prints per object: the true
+category,
+the actions chosen in order with their information gain, the final posterior's top two (model
+categories summed per reference category they stand for), whether the top one is right, and
+the planner's time per decision; then accuracy and the mean number of actions.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ def register(sub) -> None:
     p = sub.add_parser("demo", help="train (or reuse) a model, launch the agent, run episodes on "
                        "novel objects, print the results", description=__doc__)
     add_train_arguments(p)
-    p.set_defaults(world="mujoco")
+    p.set_defaults(world="mujoco", trials=3, chains=4, iters=150)
     p.add_argument("--spec", default=str(REPO / "deploy" / "local.toml"))
     p.add_argument("--cache", type=Path, default=Path(".cache/saguri"))
     p.add_argument("--retrain", action="store_true", help="ignore a cached model")

@@ -73,13 +73,16 @@ def rows(collector: Collector, meta: dict) -> list[dict]:
             continue
         ds = sorted(e["decisions"], key=lambda d: d.header.step)
         post = max(e["beliefs"], key=lambda b: b.header.step).belief.posterior
-        top = np.argsort(-post)[:2]
+        mass: dict[str, float] = {}  # model categories of one reference category add up
+        for k, p in enumerate(post):
+            name = _name(meta, k, n_cat)
+            mass[name] = mass.get(name, 0.0) + float(p)
+        top = sorted(mass, key=lambda k: -mass[k])[:2]
         truth = meta["group_names"].get(str(start.label), f"group {start.label}")
         chosen = [(d.action, d.gains[d.action].value) for d in ds if d.action]
         out.append({"object": start.object_id, "truth": truth,
                     "actions": [(a, None) for a in start.initial] + chosen,
-                    "top2": [(_name(meta, int(k), n_cat), float(post[k])) for k in top],
-                    "correct": _name(meta, int(top[0]), n_cat) == truth,
+                    "top2": [(k, mass[k]) for k in top], "correct": top[0] == truth,
                     "ms": float(np.mean([d.compute_ms for d in ds])) if ds else 0.0,
                     "stop": ds[-1].reason if ds else "", "seed": start.seed})
     return out
