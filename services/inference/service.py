@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
+
 from services.inference.state import EpisodeBags, recognise_due
 from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
@@ -38,6 +40,7 @@ class InferenceService(Service):
                                                                        strict=True)},
                            n_columns=p.n_categories + 1)
         self.kwargs = {"n_burnin": self.cfg.inference.n_burnin}
+        recognize_step(p, {p.modalities[0]: np.ones(p.phi[0].shape[1], np.int64)}, 0, 0, 8)
         self.episodes: dict[int, EpisodeBags] = {}
         self.pending: dict[int, list[m.Features]] = {}
         self.action_modality: dict[str, str] = {}

@@ -9,6 +9,8 @@ from __future__ import annotations
 import logging
 import time
 
+import numpy as np
+
 from services.planner.logic import (
     LiveEpisode,
     Settings,
@@ -23,7 +25,8 @@ from shared.config import ConfigError
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
 from shared.contract.model_check import model_params
-from shared.model.episode import POLICIES
+from shared.model.episode import POLICIES, recognize_step
+from shared.model.infogain import information_gains
 from shared.model.params import ModelParams
 
 log = logging.getLogger("saguri.planner")
@@ -53,7 +56,15 @@ class PlannerService(Service):
                        lambda: self.known)
         self.serve(keys.plan(self.robot), m.PlanQuery, m.PlanReply, self.on_plan,
                    lambda: self.known)
+        self._warm_up()
         log.info("model %s, policy %s", self.model_id, pc.policy)
+
+    def _warm_up(self) -> None:
+        """Load the numba kernels before declaring ready (else the first decision pays it)."""
+        p = self.params
+        bag = np.ones(p.phi[0].shape[1], np.int64)
+        belief = recognize_step(p, {p.modalities[0]: bag}, 0, 0, 8)
+        information_gains(belief, p, p.modalities[1:2] or p.modalities[:1], 0)
 
     def _load_model(self):
         src = self.cfg.planner.model_source
