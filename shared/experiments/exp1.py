@@ -131,6 +131,10 @@ def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) 
             "modality_weights": dict(zip(ds.modalities, params.weights.tolist(), strict=True)),
             "n_features": dict(zip(ds.modalities, params.n_features.tolist(), strict=True)),
             "lam": params.lam, "gamma": model.gamma_,
+            "weights_source": ("config override (mhdp.modality_weights)"
+                               if "modality_weights" in config.mhdp else
+                               "MHDP default 'auto': every modality rescaled to the smallest "
+                               "median bag size over modalities (label-free)"),
         },
         "seeds": {"base": config.seed, "mhdp_random_state": mhdp_kw["random_state"],
                   "derivation": "derive_seed(seed, 'recognize', object, set) / "

@@ -130,6 +130,8 @@ def run_synthetic(config: SyntheticConfig | None = None, progress: bool = True) 
                     "modality_weights": params.weights.tolist(),
                     "n_features": params.n_features.tolist(), "lam": params.lam,
                     "gamma": model.gamma_,
+                    "weights_source": "MHDP_DEFAULTS of this module (50 per modality) unless "
+                                      "overridden in config.mhdp",
                     "approximations": "random average over n_random_orders sampled orders; "
                                       "best/worst = greedy in hindsight on the true KL, on "
                                       "n_hindsight_objects objects"},
