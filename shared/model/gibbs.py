@@ -1,9 +1,18 @@
 """numba kernels of the multimodal HDP direct-assignment Gibbs sampler (training).
 
-Tokens are flat arrays sorted by object: `tok_mod[i]` (modality), `tok_w[i]` (word index in
-the concatenated vocabulary of all modalities); object j owns tokens obj_start[j]:obj_start[j+1].
-Category slots 0..Kc-1; `act[:nact]` lists the live ones; `beta[k]` their global weights and
-`beta_u[0]` the mass of all not-yet-used categories. See `shared.model.mhdp` for the model.
+Tokens are flat arrays sorted by object, then modality, then word: `tok_mod[i]` (modality),
+`tok_w[i]` (word index in the concatenated vocabulary of all modalities); object j owns tokens
+obj_start[j]:obj_start[j+1]. Category slots 0..Kc-1; `act[:nact]` lists the live ones; `beta[k]`
+their global weights and `beta_u[0]` the mass of all not-yet-used categories. Counts are stored
+word-major (`n_wk[w, k]`, `inv[m, k]`) so one token's categories are one contiguous row. See
+`shared.model.mhdp` for the model.
+
+Speed without changing the sampler: the tokens of one (object, word) are consecutive, and
+between two of them the conditional p(k) changes only in the one or two categories the previous
+token left and joined, so p is updated in place instead of recomputed (and its running
+cumulative sum only from the first changed entry). The block move and the likelihood use tables
+of lgamma(n + a) for integer counts n. Every value is computed by the same expression as a
+direct evaluation, so a seed gives the same chain as the plain sampler.
 """
 
 from __future__ import annotations
@@ -18,27 +27,21 @@ from shared.model.fastrng import new_state, uniform
 
 
 @njit(cache=True)
-def _sample(p: np.ndarray, n: int, rs: np.ndarray) -> int:
-    total = 0.0
-    for i in range(n):
-        total += p[i]
-    u = uniform(rs) * total
-    acc = 0.0
-    for i in range(n):
-        acc += p[i]
-        if u < acc:
-            return i
-    return n - 1
-
-
-@njit(cache=True)
 def _sample_log(lp: np.ndarray, n: int, rs: np.ndarray) -> int:
     mx = lp[0]
     for i in range(1, n):
         mx = max(mx, lp[i])
+    total = 0.0
     for i in range(n):
         lp[i] = math.exp(lp[i] - mx)
-    return _sample(lp, n, rs)
+        total += lp[i]
+    u = uniform(rs) * total
+    acc = 0.0
+    for i in range(n):
+        acc += lp[i]
+        if u < acc:
+            return i
+    return n - 1
 
 
 @njit(cache=True)
@@ -66,63 +69,78 @@ def _kill(k, act, nact, beta, beta_u):
 
 
 @njit(cache=True)
-def _move(i, j, m, w, k, sign, z, n_jk, n_kw, n_km, n_k, inv, vsz, alpha):
-    z[i] = k
+def _add(j, m, w, k, sign, n_jk, n_wk, n_km, n_k, inv, vsz, alpha):
     n_jk[j, k] += sign
-    n_kw[k, w] += sign
+    n_wk[w, k] += sign
     n_km[k, m] += sign
     n_k[k] += sign
-    inv[k, m] = 1.0 / (n_km[k, m] + vsz[m] * alpha[m])
+    inv[m, k] = 1.0 / (n_km[k, m] + vsz[m] * alpha[m])
 
 
 @njit(cache=True)
-def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_kw, n_km, n_k, inv, act, nact,
-                beta, beta_u, lam, gamma, vsz, alpha, p, rs):
+def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nact,
+                beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs):
     """One pass over all tokens: p(k) ∝ (n_jk + lam beta_k) f^m_k(w); new ∝ lam beta_u / V^m.
     Returns the new number of live categories (-1 if the slot capacity was exhausted)."""
     kc = beta.size
+    pj = -1
+    pw = -1
+    dirty = -1  # cum[:dirty] is up to date; -1: p itself must be rebuilt
     for i in range(tok_w.size):
         j, m, w, k = tok_obj[i], tok_mod[i], tok_w[i], z[i]
-        _move(i, j, m, w, k, -1, z, n_jk, n_kw, n_km, n_k, inv, vsz, alpha)
+        _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
         if n_k[k] == 0:
             nact = _kill(k, act, nact, beta, beta_u)
+            dirty = -1
         am = alpha[m]
-        for a in range(nact):
-            kk = act[a]
-            p[a] = (n_jk[j, kk] + lam * beta[kk]) * (n_kw[kk, w] + am) * inv[kk, m]
-        p[nact] = lam * beta_u[0] / vsz[m] if nact < kc else 0.0
-        a = _sample(p, nact + 1, rs)
+        if dirty < 0 or j != pj or w != pw:
+            for a in range(nact):
+                kk = act[a]
+                pos[kk] = a
+                p[a] = (n_jk[j, kk] + lam * beta[kk]) * (n_wk[w, kk] + am) * inv[m, kk]
+            p[nact] = lam * beta_u[0] / vsz[m] if nact < kc else 0.0
+            dirty = 0
+            pj = j
+            pw = w
+        else:
+            a = pos[k]
+            p[a] = (n_jk[j, k] + lam * beta[k]) * (n_wk[w, k] + am) * inv[m, k]
+            dirty = min(dirty, a)
+        n = nact + 1
+        acc = cum[dirty - 1] if dirty > 0 else 0.0
+        for a in range(dirty, n):
+            acc += p[a]
+            cum[a] = acc
+        dirty = n
+        u = uniform(rs) * acc
+        a = 0
+        while a < n - 1 and not u < cum[a]:
+            a += 1
         if a == nact:
             if nact >= kc:
                 return -1
             k = _new_slot(n_k, act, nact, beta, beta_u, gamma)
             nact += 1
+            dirty = -1
         else:
             k = act[a]
-        _move(i, j, m, w, k, 1, z, n_jk, n_kw, n_km, n_k, inv, vsz, alpha)
+        z[i] = k
+        _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+        if dirty >= 0:
+            a = pos[k]
+            p[a] = (n_jk[j, k] + lam * beta[k]) * (n_wk[w, k] + am) * inv[m, k]
+            dirty = min(dirty, a)
     return nact
 
 
 @njit(cache=True)
-def _block_loglik(k, words, cnt, n_words, cnt_m, n_kw, n_km, tok_modw, vsz, alpha):
-    ll = 0.0
-    for t in range(n_words):
-        w = words[t]
-        a = alpha[tok_modw[w]]
-        ll += math.lgamma(n_kw[k, w] + a + cnt[w]) - math.lgamma(n_kw[k, w] + a)
-    for m in range(vsz.size):
-        if cnt_m[m] > 0:
-            d = n_km[k, m] + vsz[m] * alpha[m]
-            ll -= math.lgamma(d + cnt_m[m]) - math.lgamma(d)
-    return ll
-
-
-@njit(cache=True)
-def block_sweep(obj_start, tok_obj, tok_mod, tok_w, word_mod, z, n_jk, n_kw, n_km, n_k, inv,
-                act, nact, beta, beta_u, lam, gamma, vsz, alpha, lp, cand, cnt, words, rs):
+def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, inv,
+                act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow, lgd, drow,
+                lp, ll, cand, cnt, words, blk, rs):
     """Relabel all of object j's features of category k at once (the CRF dish step for the
     union of j's tables serving k): among k, the live categories j does not use, and a fresh
-    one, with weight Γ(lam β + n)/Γ(lam β) times the Dirichlet-multinomial of the block."""
+    one, with weight Γ(lam β + n)/Γ(lam β) times the Dirichlet-multinomial of the block.
+    `lgw[wrow[m], n]` = lgamma(n + alpha_m), `lgd[drow[m], n]` = lgamma(n + V_m alpha_m)."""
     kc = beta.size
     n_mod = vsz.size
     cnt_m = np.zeros(n_mod, np.int64)
@@ -137,6 +155,7 @@ def block_sweep(obj_start, tok_obj, tok_mod, tok_w, word_mod, z, n_jk, n_kw, n_k
             k = used[u]
             n_blk = n_jk[j, k]
             n_words = 0
+            n_tok = 0
             cnt_m[:] = 0
             for i in range(obj_start[j], obj_start[j + 1]):
                 if z[i] == k:
@@ -146,30 +165,50 @@ def block_sweep(obj_start, tok_obj, tok_mod, tok_w, word_mod, z, n_jk, n_kw, n_k
                         n_words += 1
                     cnt[w] += 1
                     cnt_m[tok_mod[i]] += 1
-                    _move(i, j, tok_mod[i], w, k, -1, z, n_jk, n_kw, n_km, n_k, inv, vsz, alpha)
+                    blk[n_tok] = i
+                    n_tok += 1
+            # take the block out
+            n_jk[j, k] -= n_blk
+            n_k[k] -= n_blk
+            for t in range(n_words):
+                n_wk[words[t], k] -= cnt[words[t]]
+            for m in range(n_mod):
+                if cnt_m[m] > 0:
+                    n_km[k, m] -= cnt_m[m]
+                    inv[m, k] = 1.0 / (n_km[k, m] + vsz[m] * alpha[m])
             nc = 0
             for a in range(nact):
                 kk = act[a]
                 if kk == k or n_jk[j, kk] == 0:
                     cand[nc] = kk
-                    lb = lam * beta[kk]
-                    lp[nc] = math.lgamma(lb + n_blk) - math.lgamma(lb) + _block_loglik(
-                        kk, words, cnt, n_words, cnt_m, n_kw, n_km, word_mod, vsz, alpha)
+                    ll[nc] = 0.0
                     nc += 1
+            fll = 0.0
+            for t in range(n_words):
+                w = words[t]
+                cw = cnt[w]
+                r = wrow[word_mod[w]]
+                for c in range(nc):
+                    n = n_wk[w, cand[c]]
+                    ll[c] += lgw[r, n + cw] - lgw[r, n]
+                fll += lgw[r, cw] - lgw[r, 0]
+            for m in range(n_mod):
+                cm = cnt_m[m]
+                if cm > 0:
+                    r = drow[m]
+                    for c in range(nc):
+                        n = n_km[cand[c], m]
+                        ll[c] -= lgd[r, n + cm] - lgd[r, n]
+                    fll -= lgd[r, cm] - lgd[r, 0]
+            for c in range(nc):
+                lb = lam * beta[cand[c]]
+                lp[c] = math.lgamma(lb + n_blk) - math.lgamma(lb) + ll[c]
             fresh = -1
             if nact < kc:
                 b_new = np.random.beta(1.0, gamma) * beta_u[0]
                 lb = lam * b_new
-                ll = 0.0
-                for t in range(n_words):
-                    a_ = alpha[word_mod[words[t]]]
-                    ll += math.lgamma(a_ + cnt[words[t]]) - math.lgamma(a_)
-                for m in range(n_mod):
-                    if cnt_m[m] > 0:
-                        d = vsz[m] * alpha[m]
-                        ll -= math.lgamma(d + cnt_m[m]) - math.lgamma(d)
                 cand[nc] = -1
-                lp[nc] = math.lgamma(lb + n_blk) - math.lgamma(lb) + ll
+                lp[nc] = math.lgamma(lb + n_blk) - math.lgamma(lb) + fll
                 fresh = nc
                 nc += 1
             c = _sample_log(lp, nc, rs)
@@ -180,12 +219,19 @@ def block_sweep(obj_start, tok_obj, tok_mod, tok_w, word_mod, z, n_jk, n_kw, n_k
                 nact += 1
             else:
                 kk = cand[c]
-            for i in range(obj_start[j], obj_start[j + 1]):
-                if z[i] == k:
-                    _move(i, j, tok_mod[i], tok_w[i], kk, 1, z, n_jk, n_kw, n_km, n_k, inv,
-                          vsz, alpha)
+            # put it back, in category kk
+            if kk != k:
+                for t in range(n_tok):
+                    z[blk[t]] = kk
+            n_jk[j, kk] += n_blk
+            n_k[kk] += n_blk
             for t in range(n_words):
+                n_wk[words[t], kk] += cnt[words[t]]
                 cnt[words[t]] = 0
+            for m in range(n_mod):
+                if cnt_m[m] > 0:
+                    n_km[kk, m] += cnt_m[m]
+                    inv[m, kk] = 1.0 / (n_km[kk, m] + vsz[m] * alpha[m])
             if kk != k and n_k[k] == 0:
                 nact = _kill(k, act, nact, beta, beta_u)
     return nact
@@ -216,18 +262,18 @@ def sample_beta(n_jk, act, nact, beta, beta_u, lam, gamma, rs):
 
 
 @njit(cache=True)
-def joint_loglik(n_jk, n_kw, n_km, act, nact, beta, lam, word_mod, vsz, alpha):
+def joint_loglik(n_jk, n_wk, n_km, act, nact, beta, lam, word_mod, vsz, lgw, wrow, lgd, drow):
     """log p(x | z) (Dirichlet-multinomial per category and modality) + log p(z | beta, lam)."""
     ll = 0.0
     for a in range(nact):
         k = act[a]
         for m in range(vsz.size):
-            d = vsz[m] * alpha[m]
-            ll += math.lgamma(d) - math.lgamma(d + n_km[k, m])
-        for w in range(n_kw.shape[1]):
-            if n_kw[k, w] > 0:
-                am = alpha[word_mod[w]]
-                ll += math.lgamma(am + n_kw[k, w]) - math.lgamma(am)
+            ll += lgd[drow[m], 0] - lgd[drow[m], n_km[k, m]]
+        for w in range(n_wk.shape[0]):
+            n = n_wk[w, k]
+            if n > 0:
+                r = wrow[word_mod[w]]
+                ll += lgw[r, n] - lgw[r, 0]
     for j in range(n_jk.shape[0]):
         n_j = 0
         for a in range(nact):
@@ -238,6 +284,28 @@ def joint_loglik(n_jk, n_kw, n_km, act, nact, beta, lam, word_mod, vsz, alpha):
                 ll += math.lgamma(lam * beta[k] + c) - math.lgamma(lam * beta[k])
         ll += math.lgamma(lam) - math.lgamma(lam + n_j)
     return ll
+
+
+@njit(cache=True)
+def _lgamma_tables(values, n_max):
+    """Rows of lgamma(n + v), n = 0..n_max, one per distinct value; returns (table, row)."""
+    row = np.empty(values.size, np.int64)
+    first = np.empty(values.size, np.int64)
+    n_rows = 0
+    for m in range(values.size):
+        row[m] = -1
+        for r in range(n_rows):
+            if values[first[r]] == values[m]:
+                row[m] = r
+        if row[m] < 0:
+            first[n_rows] = m
+            row[m] = n_rows
+            n_rows += 1
+    table = np.empty((n_rows, n_max + 1))
+    for r in range(n_rows):
+        for n in range(n_max + 1):
+            table[r, n] = math.lgamma(n + values[first[r]])
+    return table, row
 
 
 @njit(cache=True)
@@ -253,16 +321,19 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
     vtot = word_mod.size
     z = z0.copy()
     n_jk = np.zeros((n_obj, kc), np.int64)
-    n_kw = np.zeros((kc, vtot), np.int64)
+    n_wk = np.zeros((vtot, kc), np.int64)
     n_km = np.zeros((kc, n_mod), np.int64)
     n_k = np.zeros(kc, np.int64)
-    inv = np.zeros((kc, n_mod))
+    inv = np.zeros((n_mod, kc))
     for k in range(kc):
         for m in range(n_mod):
-            inv[k, m] = 1.0 / (vsz[m] * alpha[m])
+            inv[m, k] = 1.0 / (vsz[m] * alpha[m])
+    tok_per_mod = np.zeros(n_mod, np.int64)
     for i in range(z.size):
-        _move(i, tok_obj[i], tok_mod[i], tok_w[i], z[i], 1, z, n_jk, n_kw, n_km, n_k, inv,
-              vsz, alpha)
+        _add(tok_obj[i], tok_mod[i], tok_w[i], z[i], 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+        tok_per_mod[tok_mod[i]] += 1
+    lgw, wrow = _lgamma_tables(alpha, tok_per_mod.max())
+    lgd, drow = _lgamma_tables(vsz * alpha, tok_per_mod.max())
     act = np.empty(kc, np.int64)
     nact = 0
     beta = np.zeros(kc)
@@ -274,28 +345,33 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
         beta[act[a]] = 1.0 / (nact + 1)
     beta_u = np.array([1.0 / (nact + 1)])
     p = np.empty(kc + 1)
+    cum = np.empty(kc + 1)
+    pos = np.zeros(kc, np.int64)
     lp = np.empty(kc + 1)
+    ll_buf = np.empty(kc + 1)
     cand = np.empty(kc + 1, np.int64)
     cnt = np.zeros(vtot, np.int64)
     words = np.empty(vtot, np.int64)
     n_per_obj = obj_start[1:] - obj_start[:-1]
+    blk = np.empty(max(n_per_obj.max(), 1), np.int64)
     trace = np.full(n_iter, -np.inf)
     best_ll = -np.inf
     best = (z.copy(), beta.copy(), beta_u[0], lam, gamma)
     for it in range(n_iter):
-        nact = token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_kw, n_km, n_k, inv, act, nact,
-                           beta, beta_u, lam, gamma, vsz, alpha, p, rs)
+        nact = token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nact,
+                           beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs)
         if nact < 0:
             return np.empty(0, np.int64), beta, 0.0, lam, gamma, -np.inf, trace
         if use_blocks:
-            nact = block_sweep(obj_start, tok_obj, tok_mod, tok_w, word_mod, z, n_jk, n_kw,
-                               n_km, n_k, inv, act, nact, beta, beta_u, lam, gamma, vsz, alpha,
-                               lp, cand, cnt, words, rs)
+            nact = block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k,
+                               inv, act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow,
+                               lgd, drow, lp, ll_buf, cand, cnt, words, blk, rs)
         m_tot = sample_beta(n_jk, act, nact, beta, beta_u, lam, gamma, rs)
         if resample:
             gamma = resample_gamma(gamma, nact, m_tot, prior[0], prior[1])
             lam = resample_lambda(lam, n_per_obj, m_tot, prior[2], prior[3], 5)
-        ll = joint_loglik(n_jk, n_kw, n_km, act, nact, beta, lam, word_mod, vsz, alpha)
+        ll = joint_loglik(n_jk, n_wk, n_km, act, nact, beta, lam, word_mod, vsz, lgw, wrow,
+                          lgd, drow)
         trace[it] = ll
         if it >= n_burnin and ll > best_ll:
             best_ll = ll
