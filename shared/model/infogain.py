@@ -15,10 +15,10 @@ With the particle uniform over the K particles,
 
 with one hypothetical observation X^[k] drawn per particle (K joint samples). Multinomial
 coefficients cancel, so log P(X | k') = sum_v x_v log p_k'^m(v): a (K, V) @ (V, K) product fused
-with a log-sum-exp over its rows in one numba kernel, in float32 (log p floored at 1e-30; the
-float32 error of an estimate is ~1e-5 nats, far below its Monte Carlo error). The standard error
-is std(terms) / sqrt(K) (the terms share the denominator, so this is the usual approximation).
-The estimator is consistent and, for
+with a log-sum-exp over its rows in one numba kernel (``shared.model.ig_kernels``), in float32
+(log p floored at 1e-30; the float32 error of an estimate is ~1e-5 nats, far below its Monte
+Carlo error). The standard error is std(terms) / sqrt(K) (the terms share the denominator, so
+this is the usual approximation). The estimator is consistent and, for
 finite K, biased; ``shared.model.exact`` computes the exact value on small cases.
 
 Common random numbers. Features are drawn by inverse CDF from uniforms. For a given seed,
@@ -36,16 +36,16 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from shared.model.ig_kernels import (
+    counts_linear,
+    eq3_terms,
+    log_transposed,
+)
+from shared.model.ig_kernels import mixture as _mixture
 from shared.model.seeds import derive_seed
 
 _ROW_TOL = 1e-6
-# p = 0 would give 0 * log 0 = nan; a floor of 1e-30 also keeps float32 sums precise
-_LOG_FLOOR = 1e-30
-_EXP_FLOOR = np.float32(-80.0)  # exp(-80) ~ 2e-35: negligible next to the row maximum's 1
-_LOG2E = np.float32(1.4426950408889634)
-_LN2 = np.float32(0.6931471805599453)
 
 
 @dataclass(frozen=True)
@@ -92,109 +92,15 @@ def _uniforms(seed: int, slot: int, k: int, n: int) -> np.ndarray:
     return rng.random((n, k))
 
 
-@njit(cache=True)
-def _inverse_cdf_counts(cdf, u, n):
-    """counts[k, v] = #{i < n : u[i, k] falls in bin v of cdf[k]} (cdf[k, -1] = inf)."""
-    k_count, v_count = cdf.shape
-    counts = np.zeros((k_count, v_count), dtype=np.float32)
-    for k in range(k_count):
-        c = cdf[k]
-        for i in range(n):
-            x = u[i, k]
-            if v_count <= 64:  # branch-free linear count beats binary search on small codebooks
-                b = 0
-                for v in range(v_count - 1):
-                    b += c[v] <= x
-            else:
-                lo, hi = 0, v_count - 1
-                while lo < hi:
-                    mid = (lo + hi) // 2
-                    if c[mid] > x:
-                        hi = mid
-                    else:
-                        lo = mid + 1
-                b = lo
-            counts[k, b] += 1.0
-    return counts
-
-
-@njit(cache=True, fastmath=True)
-def _sum_exp(row, mx, tmp, bits):
-    """sum_j exp(row[j] - mx) in float32: exp by 2^n * poly(z), |z| <= ln2/2 (rel. err ~1e-7),
-    written so that LLVM vectorises it (libm exp does not vectorise here)."""
-    n = row.shape[0]
-    for j in range(n):
-        x = row[j] - mx
-        if x < _EXP_FLOOR:
-            x = _EXP_FLOOR
-        y = x * _LOG2E
-        nf = np.floor(y + np.float32(0.5))
-        z = (y - nf) * _LN2
-        tmp[j] = np.float32(1.0) + z * (np.float32(1.0) + z * (np.float32(0.5) + z * (
-            np.float32(1.0 / 6) + z * (np.float32(1.0 / 24) + z * (
-                np.float32(1.0 / 120) + z * np.float32(1.0 / 720))))))
-        bits[j] = (np.int32(nf) + 127) << 23  # the float32 2^nf
-    scale = bits.view(np.float32)
-    s = np.float32(0.0)
-    for j in range(n):
-        s += tmp[j] * scale[j]
-    return s
-
-
-@njit(cache=True, fastmath=True)
-def _eq3_terms(counts, logp_t, log_mult, own, log_k, out):
-    """out[i] = L[i, own[i]] - log((1/K) sum_u mult_u exp L[i, u]) with L = counts @ logp_t,
-    u over the distinct particles (multiplicity mult_u), one row at a time in L1."""
-    k, v = counts.shape
-    kk = logp_t.shape[1]
-    row = np.empty(kk, dtype=np.float32)
-    tmp = np.empty(kk, dtype=np.float32)
-    bits = np.empty(kk, dtype=np.int32)
-    for i in range(k):
-        row[:] = log_mult
-        for a in range(v):
-            c = counts[i, a]
-            if c != 0.0:
-                for j in range(kk):
-                    row[j] += c * logp_t[a, j]
-        own_ll = row[own[i]] - log_mult[own[i]]
-        mx = row[0]
-        for j in range(1, kk):
-            mx = max(mx, row[j])
-        s = _sum_exp(row, mx, tmp, bits)
-        out[i] = own_ll - (mx + math.log(s) - log_k)
-
-
-@njit(cache=True, fastmath=True)
-def _mixture(w, phi):
-    """w @ phi without BLAS: a threaded BLAS spins on tiny products and slows the kernel."""
-    k, c_count = w.shape
-    v = phi.shape[1]
-    p = np.zeros((k, v))
-    for i in range(k):
-        for c in range(c_count):
-            wc = w[i, c]
-            if wc != 0.0:
-                for j in range(v):
-                    p[i, j] += wc * phi[c, j]
-    return p
-
-
-@njit(cache=True)
-def _log_transposed(p):
-    """float32 log(max(p, floor)).T, contiguous (V, K)."""
-    k, v = p.shape
-    out = np.empty((v, k), dtype=np.float32)
-    for i in range(k):
-        for a in range(v):
-            out[a, i] = np.float32(math.log(max(p[i, a], _LOG_FLOOR)))
-    return out
+def _cdf(p: np.ndarray) -> np.ndarray:
+    cdf = np.cumsum(p, axis=1)
+    cdf[:, -1] = np.inf  # rounding must never push a uniform past the last bin
+    return cdf
 
 
 def _draw_counts(p: np.ndarray, u: np.ndarray, n: int) -> np.ndarray:
-    cdf = np.cumsum(p, axis=1)
-    cdf[:, -1] = np.inf  # rounding must never push a uniform past the last bin
-    return _inverse_cdf_counts(cdf, u, n)
+    """(K, V) float32 counts of the first n rows of the uniforms u (>= n, K)."""
+    return counts_linear(_cdf(p), u, n)
 
 
 def _distinct_rows(particles: np.ndarray):
@@ -230,12 +136,12 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
         u = u0 if slot == 0 and u0 is not None else _uniforms(seed, slot, k, n)
         p = _mixture(particles, phi)
         counts.append(_draw_counts(p, u, n))
-        logps.append(_log_transposed(p if uniq is particles else _mixture(uniq, phi)))
+        logps.append(log_transposed(p if uniq is particles else _mixture(uniq, phi)))
     # log-likelihoods add over modalities: stack the codebooks of a joint observation
     c = counts[0] if len(counts) == 1 else np.hstack(counts)
     lp = logps[0] if len(logps) == 1 else np.vstack(logps)
     terms = np.empty(k)
-    _eq3_terms(c, lp, log_mult, own, math.log(k), terms)
+    eq3_terms(c, lp, log_mult, own, math.log(k), terms)
     stderr = float(terms.std(ddof=1) / math.sqrt(k)) if k > 1 else float("inf")
     return GainEstimate(float(terms.mean()), stderr)
 
