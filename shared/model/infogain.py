@@ -39,6 +39,7 @@ import numpy as np
 
 from shared.model.ig_kernels import (
     counts_linear,
+    counts_sorted,
     eq3_terms,
     log_transposed,
 )
@@ -125,17 +126,30 @@ def _distinct(particles: np.ndarray):
     return uniq, own.astype(np.int64), np.log(mult).astype(np.float32)
 
 
+def _sorted_prefix(u: np.ndarray, n: int) -> np.ndarray:
+    """(K, n): the first n uniforms of each particle (rows of u (>= n, K)), sorted."""
+    s = np.ascontiguousarray(u[:n].T)
+    s.sort(axis=1)
+    return s
+
+
 def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
-                seed: int, u0: np.ndarray | None = None, distinct=None) -> GainEstimate:
+                seed: int, u0: np.ndarray | None = None, distinct=None,
+                sorted0: np.ndarray | None = None) -> GainEstimate:
+    """Eq. (3) for the joint observation of `phis`. Slot 0 may come as uniforms u0 or as the
+    same uniforms sorted per particle (sorted0, shared by candidates: identical counts)."""
     k = particles.shape[0]
     uniq, own, log_mult = _distinct(particles) if distinct is None else distinct
     if len(uniq) == 1:
         return GainEstimate(0.0, 0.0)  # one state: nothing to learn (exactly, not up to rounding)
     counts, logps = [], []
     for slot, (phi, n) in enumerate(zip(phis, ns, strict=True)):
-        u = u0 if slot == 0 and u0 is not None else _uniforms(seed, slot, k, n)
         p = _mixture(particles, phi)
-        counts.append(_draw_counts(p, u, n))
+        if slot == 0 and sorted0 is not None:
+            counts.append(counts_sorted(_cdf(p), sorted0))
+        else:
+            u = u0 if slot == 0 and u0 is not None else _uniforms(seed, slot, k, n)
+            counts.append(_draw_counts(p, u, n))
         logps.append(log_transposed(p if uniq is particles else _mixture(uniq, phi)))
     # log-likelihoods add over modalities: stack the codebooks of a joint observation
     c = counts[0] if len(counts) == 1 else np.hstack(counts)
@@ -188,7 +202,9 @@ def information_gains(belief_or_particles, params, candidates: Iterable[str],
         return {}
     u0 = _uniforms(seed, 0, particles.shape[0], max(ns))  # shared by all candidates
     distinct = _distinct(particles)
-    return {m: _joint_gain(particles, [phi], [n], seed, u0, distinct)
+    # Candidates with the same N^m share the uniforms' per-particle sort (it pays from two on).
+    sorted_u = {n: _sorted_prefix(u0, n) for n in set(ns) if ns.count(n) > 1}
+    return {m: _joint_gain(particles, [phi], [n], seed, u0, distinct, sorted_u.get(n))
             for m, phi, n in zip(cands, phis, ns, strict=True)}
 
 
