@@ -60,7 +60,7 @@ def _with(**changes) -> bytes:
 UNIFORM = np.full(8, 1 / 8)
 CASES = [
     ("wrong type", _with(seed="zero"), "seed", "bad_request"),
-    ("wrong type in array", _with(observation={"v": [1, 2, 3]}), "observation[...]",
+    ("wrong type in array", _with(observation={"v": [1, 2, 3]}), "observation.v",
      "bad_request"),
     ("float counts", _with(observation={"v": _array("float64", [25], np.ones(25).tobytes())}),
      "observation.v", "bad_request"),
@@ -74,7 +74,7 @@ CASES = [
     ("unnormalised belief", _with(observation=None, belief=_belief(
         np.full(8, 0.5), np.tile(UNIFORM, (4, 1)))), "belief.posterior", "bad_request"),
     ("oversized array", _with(observation={"v": _array("int64", [10**9], b"")}),
-     "observation[...]", "too_large"),
+     "observation.v", "too_large"),
     ("oversized belief", _with(observation=None, belief=_belief(
         UNIFORM, np.tile(UNIFORM, (30_000, 1)))), "belief.particles", "too_large"),
     ("too many samples", _with(n_samples=10**8), "n_samples", "too_large"),

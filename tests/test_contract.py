@@ -67,7 +67,7 @@ def test_rejects_wrong_types():
     _reject(d, m.Decision, "header.step", "Expected `int`, got `str`")
     d = _wire("Decision")
     d["gains"]["grasp"] = [0.1]
-    _reject(d, m.Decision, "gains[...]", "Expected `array` of at least length 2")
+    _reject(d, m.Decision, "gains.grasp", "Expected `array` of at least length 2")
     d = _wire("EpisodeEvent")
     d["event"] = "restart"
     _reject(d, m.EpisodeEvent, "event", "restart")

@@ -19,6 +19,7 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+import msgpack
 import msgspec
 import numpy as np
 
@@ -114,6 +115,56 @@ def _field(path: str, cause: BaseException | None) -> str:
     return ".".join(p for p in (path, inner) if p)
 
 
+_STEP = re.compile(r"\.([A-Za-z_]\w*)|\[(\d+)\]|(\[\.\.\.\])")
+
+
+def _name_map_keys(data, dec, path: str, error: str) -> str:
+    """msgspec names a bad map value ``[...]``; find its key by decoding the message again with
+    that map cut down to one entry at a time (only on the error path; bounded by the input)."""
+    try:
+        root = msgpack.unpackb(bytes(data), raw=False, strict_map_key=False)
+    except Exception:  # noqa: BLE001 - the original error stands
+        return path
+    node, named, done = root, "", 0
+    for step in _STEP.finditer(path):
+        attr, index, is_map = step.groups()
+        try:
+            if attr is not None:
+                node, named = node[attr], f"{named}.{attr}"
+            elif index is not None:
+                node, named = node[int(index)], f"{named}[{index}]"
+            else:
+                key = _bad_key(root, node, dec, error)
+                if key is None:
+                    return path
+                node, named = node[key], f"{named}.{key}" if isinstance(key, str) else (
+                    f"{named}[{key!r}]")
+        except (KeyError, IndexError, TypeError):
+            return path
+        done = step.end()
+    return named + path[done:]
+
+
+def _bad_key(root, mapping, dec, error: str):
+    """The first key whose entry alone reproduces the same error."""
+    if not isinstance(mapping, dict):
+        return None
+    full = dict(mapping)
+    try:
+        for key, value in full.items():
+            mapping.clear()
+            mapping[key] = value
+            try:
+                dec.decode(msgpack.packb(root, use_bin_type=True))
+            except msgspec.ValidationError as e:
+                if str(e) == error:
+                    return key
+        return None
+    finally:
+        mapping.clear()
+        mapping.update(full)
+
+
 def _type_name(cls: Any) -> str:
     return getattr(cls, "__name__", "contract")
 
@@ -142,6 +193,8 @@ def decode(data: bytes | bytearray | memoryview, cls: type[M] | Any,
         elif not path:
             text = f"not a {_type_name(cls)} message: {text}"
         code = getattr(cause, "code", "too_large" if "exceeds" in text else "bad_request")
+        if "[...]" in path:
+            path = _name_map_keys(data, dec, path, str(e))
         raise ContractError(_field(path, cause), text, code) from None
     except msgspec.DecodeError as e:
         raise ContractError("", f"not a valid msgpack message: {e}") from None
