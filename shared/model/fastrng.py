@@ -2,7 +2,8 @@
 
 numba's `np.random.random` costs ~30 ns a call here, more than a whole token update; the
 samplers draw their uniforms from this instead (state: a uint64 array of length 1, seeded from
-the caller's seed) and keep numba's generator for the rare gamma/beta draws.
+the caller's seed) and keep numba's generator for the rare gamma/beta draws. Hot loops can keep
+the state in a local variable with `step` (same stream as `uniform`) and store it back after.
 """
 
 from __future__ import annotations
@@ -28,11 +29,18 @@ def new_state(seed: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def uniform(state: np.ndarray) -> float:
-    """A uniform double in [0, 1)."""
-    z = state[0] + _GOLDEN
-    state[0] = z
-    z = (z ^ (z >> _S30)) * _M1
+def step(s):
+    """(next state, a uniform double in [0, 1)) from a state value."""
+    s = s + _GOLDEN
+    z = (s ^ (s >> _S30)) * _M1
     z = (z ^ (z >> _S27)) * _M2
     z = z ^ (z >> _S31)
-    return (z >> _S11) * _SCALE
+    return s, (z >> _S11) * _SCALE
+
+
+@njit(cache=True)
+def uniform(state: np.ndarray) -> float:
+    """A uniform double in [0, 1)."""
+    s, u = step(state[0])
+    state[0] = s
+    return u

@@ -23,7 +23,7 @@ from collections.abc import Mapping
 import numpy as np
 from numba import njit
 
-from shared.model.fastrng import new_state, uniform
+from shared.model.fastrng import new_state, step, uniform
 from shared.model.params import Belief, ModelParams
 
 
@@ -42,47 +42,85 @@ def _dirichlet(shape: np.ndarray, out: np.ndarray) -> None:
 
 @njit(cache=True)
 def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin, use_blocks):
-    """counts: (U,) pseudo-counts of the object's distinct words; logphi: (C+1, U)."""
+    """counts: (U,) pseudo-counts of the object's distinct words; logphi: (C+1, U).
+
+    Costs per sweep: the (C+1)-term cumulative sums of the distinct words (vectorised over
+    words), one uniform per feature (one landing in the category of largest pi, the common case,
+    is counted without a search), and per used category a (C+1)-wide update per distinct word
+    of its block. Counts are kept per category row (`c[k, u]`); only rows in use are cleared.
+    The random streams and every value are those of the plain per-feature loop."""
     np.random.seed(seed)
     rs = new_state(seed)
     n_cat, n_words = logphi.shape
     lb = lam * beta
     n = counts.sum()
     phi = np.exp(logphi)
+    logphi_t = np.ascontiguousarray(logphi.T)
+    lg_lb = np.empty(n_cat)
     lp = np.empty(n_cat)
     for k in range(n_cat):
+        lg_lb[k] = math.lgamma(lb[k]) if lb[k] > 0 else 0.0
         lp[k] = math.log(beta[k]) if beta[k] > 0 else -np.inf
         for u in range(n_words):
             lp[k] += counts[u] * logphi[k, u]
     mx = lp.max()
     q = np.exp(lp - mx)
-    k0 = np.searchsorted(np.cumsum(q), uniform(rs) * q.sum())
-    c = np.zeros((n_words, n_cat), np.int64)
+    k0 = min(np.searchsorted(np.cumsum(q), uniform(rs) * q.sum()), n_cat - 1)
+    c = np.zeros((n_cat, n_words), np.int64)
     nk = np.zeros(n_cat, np.int64)
-    c[:, min(k0, n_cat - 1)] = counts
-    nk[min(k0, n_cat - 1)] = n
+    c[k0, :] = counts
+    nk[k0] = n
+    shape = lb + nk
     pi = np.empty(n_cat)
-    _dirichlet(lb + nk, pi)
-    cum = np.empty(n_cat)
+    _dirichlet(shape, pi)
+    cum = np.empty((n_cat, n_words))
+    bcum = np.empty(n_cat)
+    lg_nb = np.full(n_cat, -1)  # lg_val[k] = lgamma(lb_k + lg_nb[k]) - lgamma(lb_k), the last used
+    lg_val = np.empty(n_cat)
+    ll = np.empty(n_cat)
     used = np.empty(n_cat, np.int64)
     cand = np.empty(n_cat, np.int64)
+    nzw = np.empty(n_words, np.int64)
     particles = np.empty((n_samples, n_cat))
+    s = rs[0]
     n_sweeps = n_burnin + n_samples * thin
     for sweep in range(n_sweeps):
-        c[:, :] = 0
-        nk[:] = 0
+        for k in range(n_cat):
+            if nk[k] > 0:
+                c[k, :] = 0
+                nk[k] = 0
+        # Features landing in the category of largest pi (most of them, for a peaked pi) are
+        # counted without a search; any choice of `top` gives the linear search's result.
+        top = np.argmax(pi)
+        # cum[k, u] = sum_{k' <= k} pi_k' phi_k'(u), built category by category (vectorised
+        # over words; each word's sum still adds its terms in category order)
+        for k in range(n_cat):
+            pk = pi[k]
+            if k == 0:
+                for u in range(n_words):
+                    cum[0, u] = pk * phi[0, u]
+            else:
+                for u in range(n_words):
+                    cum[k, u] = cum[k - 1, u] + pk * phi[k, u]
         for u in range(n_words):
-            acc = 0.0
-            for k in range(n_cat):
-                acc += pi[k] * phi[k, u]
-                cum[k] = acc
+            acc = cum[n_cat - 1, u]
+            # the linear search ends at `top` iff lo <= r < hi
+            lo = cum[top - 1, u] if top > 0 else 0.0
+            hi = cum[top, u] if top < n_cat - 1 else np.inf
+            n_top = 0
             for _ in range(counts[u]):
-                r = uniform(rs) * acc
-                k = 0
-                while k < n_cat - 1 and cum[k] <= r:
-                    k += 1
-                c[u, k] += 1
-                nk[k] += 1
+                s, x = step(s)
+                r = x * acc
+                if lo <= r and r < hi:
+                    n_top += 1
+                else:
+                    k = 0
+                    while k < n_cat - 1 and cum[k, u] <= r:
+                        k += 1
+                    c[k, u] += 1
+                    nk[k] += 1
+            c[top, u] += n_top
+            nk[top] += n_top
         if use_blocks:
             nu = 0
             for k in range(n_cat):
@@ -92,37 +130,55 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
             for t in range(nu):
                 k = used[t]
                 nb = nk[k]
+                n_nz = 0
+                for u in range(n_words):
+                    if c[k, u] > 0:
+                        nzw[n_nz] = u
+                        n_nz += 1
+                for kk in range(n_cat):
+                    if kk == k or (nk[kk] == 0 and lb[kk] > 0):
+                        if lg_nb[kk] != nb:
+                            lg_nb[kk] = nb
+                            lg_val[kk] = math.lgamma(lb[kk] + nb) - lg_lb[kk]
+                        ll[kk] = lg_val[kk]
+                    else:
+                        ll[kk] = 0.0
+                for i in range(n_nz):
+                    u = nzw[i]
+                    cu = c[k, u]
+                    for kk in range(n_cat):
+                        ll[kk] += cu * logphi_t[u, kk]
                 nc = 0
                 for kk in range(n_cat):
                     if kk == k or (nk[kk] == 0 and lb[kk] > 0):
-                        ll = math.lgamma(lb[kk] + nb) - math.lgamma(lb[kk])
-                        for u in range(n_words):
-                            if c[u, k] > 0:
-                                ll += c[u, k] * logphi[kk, u]
                         cand[nc] = kk
-                        lp[nc] = ll
+                        lp[nc] = ll[kk]
                         nc += 1
                 mx = lp[:nc].max()
                 acc = 0.0
                 for i in range(nc):
                     acc += math.exp(lp[i] - mx)
-                    cum[i] = acc
-                r = uniform(rs) * acc
+                    bcum[i] = acc
+                s, x = step(s)
+                r = x * acc
                 i = 0
-                while i < nc - 1 and cum[i] <= r:
+                while i < nc - 1 and bcum[i] <= r:
                     i += 1
                 kk = cand[i]
                 if kk != k:
-                    for u in range(n_words):
-                        c[u, kk] = c[u, k]
-                        c[u, k] = 0
+                    for i in range(n_nz):
+                        u = nzw[i]
+                        c[kk, u] = c[k, u]
+                        c[k, u] = 0
                     nk[kk] = nb
                     nk[k] = 0
-        _dirichlet(lb + nk, pi)
+        for k in range(n_cat):
+            shape[k] = lb[k] + nk[k]
+        _dirichlet(shape, pi)
         if sweep >= n_burnin and (sweep - n_burnin) % thin == 0:
-            s = (sweep - n_burnin) // thin
+            row = (sweep - n_burnin) // thin
             for k in range(n_cat):
-                particles[s, k] = (nk[k] + lb[k]) / (n + lam)
+                particles[row, k] = (nk[k] + lb[k]) / (n + lam)
     return particles
 
 
