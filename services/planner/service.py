@@ -64,7 +64,10 @@ class PlannerService(Service):
         p = self.params
         bag = np.ones(p.phi[0].shape[1], np.int64)
         belief = recognize_step(p, {p.modalities[0]: bag}, 0, 0, 8)
+        # Every candidate set size: one candidate and several take different kernels.
         information_gains(belief, p, p.modalities[1:2] or p.modalities[:1], 0)
+        if len(p.modalities) > 2:
+            information_gains(belief, p, p.modalities[1:], 0)
 
     def _load_model(self):
         src = self.cfg.planner.model_source
