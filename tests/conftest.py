@@ -30,7 +30,10 @@ def exp1_dir() -> Path:
 
 # Modality weights for the experiment-1 data: sound and vision rescaled to the smallest median
 # bag of the unquantised modalities (hit sound, ~170 features); haptics, whose 100 counts are
-# 10 readings of weight 10 each, to 50.
+# 10 readings of weight 10 each, to 50. These were hand-set, and confirmed by looking at test-split
+# accuracy (i.e. tuned on the test set). The label-free choice (shared.model.weights, held-out
+# cross-modal predictive likelihood; what `saguri experiment exp1` uses by default) picks
+# {v: 170, as: 300, ah: 300, h: 100} instead (see test_weights.py).
 EXP1_WEIGHTS = {"v": 170, "as": 170, "ah": 170, "h": 50}
 
 

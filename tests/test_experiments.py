@@ -21,7 +21,7 @@ EXP1_KEYS = {"ari", "n_categories", "test_accuracy_all_modalities", "kl_after_on
 def exp1(exp1_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("exp1")
     assert main(["experiment", "exp1", "--data", str(exp1_dir), "--out", str(out),
-                 "--seed", "0", "--samples", "500", "--quiet"]) == 0
+                 "--seed", "0", "--samples", "500", "--weights", "auto", "--quiet"]) == 0
     return out, json.loads((out / "results.json").read_text())
 
 

@@ -4,8 +4,13 @@ OUT/seed-S and OUT/summary.json holds the medians over seeds and the claims chec
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
+
+SELECTED = ("selected: held-out cross-modal predictive likelihood, labels unused (MHDP fitted "
+            "on training/, test/ observations as unlabeled held-out bags; "
+            "shared.model.weights)")
 
 
 def _seeds(values: list[int] | None) -> list[int]:
@@ -37,18 +42,83 @@ def _run_many(args, run_one, kind: str) -> int:
     return 0
 
 
+def _weights_file(path: Path) -> tuple[dict, str]:
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(f"--weights {path}: cannot read a JSON file ({exc})") from None
+    weights = doc.get("weights", doc) if isinstance(doc, dict) else None
+    if not isinstance(weights, dict) or not weights or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) for v in weights.values()):
+        raise SystemExit(f"--weights {path}: expected {{modality: total}} or a select-weights "
+                         f"file with a 'weights' object")
+    if "criterion" in doc:
+        return weights, f"selected ({doc['criterion']}), read from {path}"
+    return weights, f"from file {path}"
+
+
+def parse_weights(spec: str) -> tuple[str, dict | None, str | None]:
+    """--weights value -> (kind 'select'|'auto'|'file'|'given', weights or None, source)."""
+    if spec in ("select", "auto"):
+        return spec, None, None
+    if spec.endswith(".json"):
+        return "file", *_weights_file(Path(spec))
+    weights = {}
+    for item in spec.split(","):
+        name, sep, value = item.partition("=")
+        try:
+            weights[name.strip()] = int(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip() or weights[name.strip()] < 1:
+            raise SystemExit(f"--weights: expected select, auto, FILE.json or m=N,... with "
+                             f"integers N >= 1, got {item!r} in {spec!r}")
+    return "given", weights, f"given on the command line: {spec}"
+
+
+def _selection(args, out: Path) -> tuple[dict | None, str | None, dict | None]:
+    """(weights, weights_source, selection JSON) for exp1's --weights."""
+    from shared.experiments.exp1 import select_weights
+    from shared.experiments.report import write_json
+
+    kind, weights, source = parse_weights(args.weights)
+    if kind != "select":
+        return weights, source, None
+    sel = select_weights(args.data, progress=not args.quiet).to_json()
+    write_json(out / "weights.json", sel)
+    print(f"selected modality weights {sel['weights']} (score {sel['score']:.4f}): "
+          f"{out / 'weights.json'}", file=sys.stderr)
+    return sel["weights"], SELECTED, sel
+
+
 def run_exp1(args) -> int:
     from shared.experiments.exp1 import Exp1Config
     from shared.experiments.exp1 import run_exp1 as run
     from shared.experiments.outputs import write_exp1
 
+    weights, source, selection = _selection(args, Path(args.out))
+    mhdp = {} if weights is None else {"modality_weights": weights}
+
     def one(seed, target):
-        cfg = Exp1Config(seed=seed, initial=args.initial, n_samples=args.samples)
+        cfg = Exp1Config(seed=seed, initial=args.initial, n_samples=args.samples, mhdp=mhdp,
+                         weights_source=source)
         results = run(args.data, cfg, progress=not args.quiet)
+        if selection is not None:
+            results["weight_selection"] = selection
         write_exp1(target, results)
         return results
 
     return _run_many(args, one, "exp1")
+
+
+def run_select_weights(args) -> int:
+    from shared.experiments.exp1 import select_weights
+    from shared.experiments.report import write_json
+
+    sel = select_weights(args.data, progress=not args.quiet)
+    print(write_json(Path(args.out), sel.to_json()))
+    print(f"selected modality weights {sel.weights} (score {sel.score:.4f})", file=sys.stderr)
+    return 0
 
 
 def run_synthetic(args) -> int:
@@ -76,8 +146,19 @@ def register(sub) -> None:
                    "optional labels.csv), e.g. ../shared/data/mhdp-exp1")
     p.add_argument("--initial", default="v", help="modality observed first (default: v)")
     p.add_argument("--samples", type=int, default=1000, help="recognition samples K (1000)")
+    p.add_argument("--weights", default="select",
+                   help="modality weights: select (default; label-free held-out cross-modal "
+                   "likelihood, written to OUT/weights.json), auto (MHDP default), FILE.json, "
+                   "or v=170,as=170,ah=170,h=50")
     _common(p)
     p.set_defaults(func=run_exp1)
+    p = exp_sub.add_parser("select-weights", help="label-free modality weights for a dataset "
+                           "(held-out cross-modal predictive likelihood)")
+    p.add_argument("--data", required=True, help="dataset directory (training/, test/ used "
+                   "as unlabeled held-out observations)")
+    p.add_argument("--out", required=True, help="output JSON file (weights, score, table)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_select_weights)
     p = exp_sub.add_parser("synthetic", help="experiment 2 on synthetic data (Fig. 4)")
     p.add_argument("--objects", type=int, default=22, help="test objects evaluated (22)")
     p.add_argument("--hindsight-objects", type=int, default=3,

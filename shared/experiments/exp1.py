@@ -22,6 +22,7 @@ from shared.experiments.evaluation import ObjectResult, evaluate_object
 from shared.model.metrics import adjusted_rand_index
 from shared.model.mhdp import MHDP
 from shared.model.seeds import derive_seed
+from shared.model.weights import WeightSelection, select_modality_weights, split_bags
 
 KL_ONE_KEYS = ("v_only", "ig_min", "ig_mid", "ig_max")
 STEP_KEYS = ("greedy", "lazy_greedy", "random_average", "best", "worst")
@@ -39,6 +40,7 @@ class Exp1Config:
     recognition_burnin: int = 50
     mhdp: dict = field(default_factory=dict)  # overrides of MHDP's defaults
     n_features: dict | None = None  # IG observation size N^m per modality (default: the model's)
+    weights_source: str | None = None  # how mhdp["modality_weights"] was chosen (for results)
 
     def validate(self, modalities) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -131,10 +133,10 @@ def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) 
             "modality_weights": dict(zip(ds.modalities, params.weights.tolist(), strict=True)),
             "n_features": dict(zip(ds.modalities, params.n_features.tolist(), strict=True)),
             "lam": params.lam, "gamma": model.gamma_,
-            "weights_source": ("config override (mhdp.modality_weights)"
-                               if "modality_weights" in config.mhdp else
-                               "MHDP default 'auto': every modality rescaled to the smallest "
-                               "median bag size over modalities (label-free)"),
+            "weights_source": config.weights_source or (
+                "config override (mhdp.modality_weights)" if "modality_weights" in config.mhdp
+                else "MHDP default 'auto': every modality rescaled to the smallest median bag "
+                     "size over modalities (label-free)"),
         },
         "seeds": {"base": config.seed, "mhdp_random_state": mhdp_kw["random_state"],
                   "derivation": "derive_seed(seed, 'recognize', object, set) / "
@@ -144,3 +146,14 @@ def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) 
     }
     results["_objects"] = objects  # for the figures; dropped by the JSON writer
     return results
+
+
+def select_weights(data_dir, progress: bool = True, **kwargs) -> WeightSelection:
+    """Label-free modality weights for the data (shared.model.weights): the MHDP is fitted on
+    training/ and scored on the test/ observations as unlabeled held-out bags (labels are never
+    read); without test/, on a random half of the training features (split_bags)."""
+    ds = load_dataset(data_dir)
+    if ds.test is not None:
+        return select_modality_weights(ds.training, ds.test, progress=progress, **kwargs)
+    fit, held = split_bags(ds.training)
+    return select_modality_weights(fit, held, progress=progress, **kwargs)
