@@ -41,6 +41,43 @@ def _dirichlet(shape: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def _block_weights(k, nb, c, nk, lb, lg_lb, lg_nb, lg_val, logphi_t, nzw, ll, cand, lp, cum):
+    """Candidates of block k (k, or a category the object does not use) and the cumulative
+    sum of their weights Γ(lb + nb)/Γ(lb) Π phi^c / max. Returns their number."""
+    n_cat, n_words = c.shape
+    n_nz = 0
+    for u in range(n_words):
+        if c[k, u] > 0:
+            nzw[n_nz] = u
+            n_nz += 1
+    for kk in range(n_cat):
+        if kk == k or (nk[kk] == 0 and lb[kk] > 0):
+            if lg_nb[kk] != nb:
+                lg_nb[kk] = nb
+                lg_val[kk] = math.lgamma(lb[kk] + nb) - lg_lb[kk]
+            ll[kk] = lg_val[kk]
+        else:
+            ll[kk] = 0.0
+    for i in range(n_nz):
+        u = nzw[i]
+        cu = c[k, u]
+        for kk in range(n_cat):
+            ll[kk] += cu * logphi_t[u, kk]
+    nc = 0
+    for kk in range(n_cat):
+        if kk == k or (nk[kk] == 0 and lb[kk] > 0):
+            cand[nc] = kk
+            lp[nc] = ll[kk]
+            nc += 1
+    mx = lp[:nc].max()
+    acc = 0.0
+    for i in range(nc):
+        acc += math.exp(lp[i] - mx)
+        cum[i] = acc
+    return nc
+
+
+@njit(cache=True)
 def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin, use_blocks):
     """counts: (U,) pseudo-counts of the object's distinct words; logphi: (C+1, U).
 
@@ -59,7 +96,7 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
     lg_lb = np.empty(n_cat)
     lp = np.empty(n_cat)
     for k in range(n_cat):
-        lg_lb[k] = math.lgamma(lb[k]) if lb[k] > 0 else 0.0
+        lg_lb[k] = math.lgamma(lb[k]) if lb[k] > 0 else np.inf
         lp[k] = math.log(beta[k]) if beta[k] > 0 else -np.inf
         for u in range(n_words):
             lp[k] += counts[u] * logphi[k, u]
@@ -74,6 +111,7 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
     pi = np.empty(n_cat)
     _dirichlet(shape, pi)
     cum = np.empty((n_cat, n_words))
+    col = np.empty(n_cat)
     bcum = np.empty(n_cat)
     lg_nb = np.full(n_cat, -1)  # lg_val[k] = lgamma(lb_k + lg_nb[k]) - lgamma(lb_k), the last used
     lg_val = np.empty(n_cat)
@@ -81,6 +119,9 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
     used = np.empty(n_cat, np.int64)
     cand = np.empty(n_cat, np.int64)
     nzw = np.empty(n_words, np.int64)
+    whole_nc = 0
+    whole_cand = np.empty(n_cat, np.int64)
+    whole_cum = np.empty(n_cat)
     particles = np.empty((n_samples, n_cat))
     s = rs[0]
     n_sweeps = n_burnin + n_samples * thin
@@ -107,20 +148,34 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
             # the linear search ends at `top` iff lo <= r < hi
             lo = cum[top - 1, u] if top > 0 else 0.0
             hi = cum[top, u] if top < n_cat - 1 else np.inf
-            n_top = 0
-            for _ in range(counts[u]):
-                s, x = step(s)
-                r = x * acc
-                if lo <= r and r < hi:
-                    n_top += 1
-                else:
+            if cum[top, u] - lo >= 0.9 * acc:  # mostly `top`: a well-predicted branch
+                n_top = 0
+                for _ in range(counts[u]):
+                    s, x = step(s)
+                    r = x * acc
+                    inside = (lo <= r) & (r < hi)
+                    n_top += inside
+                    if not inside:
+                        k = 0
+                        while k < n_cat - 1 and cum[k, u] <= r:
+                            k += 1
+                        c[k, u] += 1
+                c[top, u] += n_top
+            else:  # branch-free: the search's result is the number of cum[k] <= r, k < C
+                for k in range(n_cat - 1):
+                    col[k] = cum[k, u]
+                for _ in range(counts[u]):
+                    s, x = step(s)
+                    r = x * acc
                     k = 0
-                    while k < n_cat - 1 and cum[k, u] <= r:
-                        k += 1
+                    for kk in range(n_cat - 1):
+                        k += col[kk] <= r
                     c[k, u] += 1
-                    nk[k] += 1
-            c[top, u] += n_top
-            nk[top] += n_top
+        for k in range(n_cat):
+            nk_k = 0
+            for u in range(n_words):
+                nk_k += c[k, u]
+            nk[k] = nk_k
         if use_blocks:
             nu = 0
             for k in range(n_cat):
@@ -130,44 +185,27 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
             for t in range(nu):
                 k = used[t]
                 nb = nk[k]
-                n_nz = 0
-                for u in range(n_words):
-                    if c[k, u] > 0:
-                        nzw[n_nz] = u
-                        n_nz += 1
-                for kk in range(n_cat):
-                    if kk == k or (nk[kk] == 0 and lb[kk] > 0):
-                        if lg_nb[kk] != nb:
-                            lg_nb[kk] = nb
-                            lg_val[kk] = math.lgamma(lb[kk] + nb) - lg_lb[kk]
-                        ll[kk] = lg_val[kk]
-                    else:
-                        ll[kk] = 0.0
-                for i in range(n_nz):
-                    u = nzw[i]
-                    cu = c[k, u]
-                    for kk in range(n_cat):
-                        ll[kk] += cu * logphi_t[u, kk]
-                nc = 0
-                for kk in range(n_cat):
-                    if kk == k or (nk[kk] == 0 and lb[kk] > 0):
-                        cand[nc] = kk
-                        lp[nc] = ll[kk]
-                        nc += 1
-                mx = lp[:nc].max()
-                acc = 0.0
-                for i in range(nc):
-                    acc += math.exp(lp[i] - mx)
-                    bcum[i] = acc
+                # A block holding all the object's features (c[k] = counts) has the same
+                # candidates and weights whichever k it is in: computed once, then reused.
+                whole = nb == n and lb[k] > 0
+                if not (whole and whole_nc > 0):
+                    nc = _block_weights(k, nb, c, nk, lb, lg_lb, lg_nb, lg_val, logphi_t,
+                                        nzw, ll, cand, lp, bcum)
+                    if whole:
+                        whole_nc = nc
+                        whole_cand[:nc] = cand[:nc]
+                        whole_cum[:nc] = bcum[:nc]
+                    wc, wcum = cand, bcum
+                else:
+                    nc, wc, wcum = whole_nc, whole_cand, whole_cum
                 s, x = step(s)
-                r = x * acc
+                r = x * wcum[nc - 1]
                 i = 0
-                while i < nc - 1 and bcum[i] <= r:
+                while i < nc - 1 and wcum[i] <= r:
                     i += 1
-                kk = cand[i]
+                kk = wc[i]
                 if kk != k:
-                    for i in range(n_nz):
-                        u = nzw[i]
+                    for u in range(n_words):
                         c[kk, u] = c[k, u]
                         c[k, u] = 0
                     nk[kk] = nb
