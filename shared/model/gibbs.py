@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from shared.model.concentration import resample_gamma, resample_lambda
-from shared.model.fastrng import new_state, uniform
+from shared.model.fastrng import new_state, step, uniform
 
 
 @njit(cache=True)
@@ -81,55 +81,82 @@ def _add(j, m, w, k, sign, n_jk, n_wk, n_km, n_k, inv, vsz, alpha):
 def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nact,
                 beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs):
     """One pass over all tokens: p(k) ∝ (n_jk + lam beta_k) f^m_k(w); new ∝ lam beta_u / V^m.
-    Returns the new number of live categories (-1 if the slot capacity was exhausted)."""
+    Returns the new number of live categories (-1 if the slot capacity was exhausted).
+
+    Within a run of tokens of one (object, word), p holds the exact conditional of the counts
+    minus one token of category `kd` (the one the previous token joined): when the next token
+    is in kd too, its conditional is the very same and nothing is recomputed; when it stays,
+    no count changes either."""
     kc = beta.size
     pj = -1
     pw = -1
+    kd = -1
     dirty = -1  # cum[:dirty] is up to date; -1: p itself must be rebuilt
+    s = rs[0]
     for i in range(tok_w.size):
         j, m, w, k = tok_obj[i], tok_mod[i], tok_w[i], z[i]
-        _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
-        if n_k[k] == 0:
-            nact = _kill(k, act, nact, beta, beta_u)
-            dirty = -1
         am = alpha[m]
-        if dirty < 0 or j != pj or w != pw:
-            for a in range(nact):
-                kk = act[a]
-                pos[kk] = a
-                p[a] = (n_jk[j, kk] + lam * beta[kk]) * (n_wk[w, kk] + am) * inv[m, kk]
-            p[nact] = lam * beta_u[0] / vsz[m] if nact < kc else 0.0
-            dirty = 0
-            pj = j
-            pw = w
-        else:
-            a = pos[k]
-            p[a] = (n_jk[j, k] + lam * beta[k]) * (n_wk[w, k] + am) * inv[m, k]
-            dirty = min(dirty, a)
+        held = dirty >= 0 and k == kd and j == pj and w == pw  # counts still include token i
+        if not held:
+            _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+            if n_k[k] == 0:
+                nact = _kill(k, act, nact, beta, beta_u)
+                dirty = -1
+            if dirty < 0 or j != pj or w != pw:
+                for a in range(nact):
+                    kk = act[a]
+                    pos[kk] = a
+                    p[a] = (n_jk[j, kk] + lam * beta[kk]) * (n_wk[w, kk] + am) * inv[m, kk]
+                p[nact] = lam * beta_u[0] / vsz[m] if nact < kc else 0.0
+                dirty = 0
+                pj = j
+                pw = w
+            else:
+                if kd >= 0:
+                    a = pos[kd]
+                    p[a] = (n_jk[j, kd] + lam * beta[kd]) * (n_wk[w, kd] + am) * inv[m, kd]
+                    dirty = min(dirty, a)
+                a = pos[k]
+                p[a] = (n_jk[j, k] + lam * beta[k]) * (n_wk[w, k] + am) * inv[m, k]
+                dirty = min(dirty, a)
+            n = nact + 1
+            acc = cum[dirty - 1] if dirty > 0 else 0.0
+            for a in range(dirty, n):
+                acc += p[a]
+                cum[a] = acc
+            dirty = n
         n = nact + 1
-        acc = cum[dirty - 1] if dirty > 0 else 0.0
-        for a in range(dirty, n):
-            acc += p[a]
-            cum[a] = acc
-        dirty = n
-        u = uniform(rs) * acc
-        a = 0
-        while a < n - 1 and not u < cum[a]:
-            a += 1
+        s, x = step(s)
+        u = x * cum[n - 1]
+        # most tokens stay: test the old category's interval before searching from 0
+        a = pos[k] if n_k[k] > 0 else n - 1
+        if not (cum[a] > u and (a == 0 or cum[a - 1] <= u)):
+            a = 0
+            while a < n - 1 and not u < cum[a]:
+                a += 1
         if a == nact:
             if nact >= kc:
+                rs[0] = s
                 return -1
+            if held:
+                _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
             k = _new_slot(n_k, act, nact, beta, beta_u, gamma)
             nact += 1
             dirty = -1
+        elif held:
+            if act[a] != k:
+                _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+                k = act[a]
+                _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+            z[i] = k
+            kd = k
+            continue
         else:
             k = act[a]
         z[i] = k
         _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
-        if dirty >= 0:
-            a = pos[k]
-            p[a] = (n_jk[j, k] + lam * beta[k]) * (n_wk[w, k] + am) * inv[m, k]
-            dirty = min(dirty, a)
+        kd = k
+    rs[0] = s
     return nact
 
 
@@ -242,17 +269,19 @@ def sample_beta(n_jk, act, nact, beta, beta_u, lam, gamma, rs):
     """Antoniak table counts m_jk, then beta ~ Dir(m_.k..., gamma). Returns the table total."""
     total = 0.0
     m_tot = 0
+    s = rs[0]
     for a in range(nact):
         k = act[a]
         lb = lam * beta[k]
         m_k = 0
         for j in range(n_jk.shape[0]):
             for i in range(n_jk[j, k]):
-                if uniform(rs) * (lb + i) < lb:
-                    m_k += 1
+                s, x = step(s)
+                m_k += x * (lb + i) < lb
         m_tot += m_k
         beta[k] = np.random.gamma(m_k, 1.0)
         total += beta[k]
+    rs[0] = s
     beta_u[0] = np.random.gamma(gamma, 1.0)
     total += beta_u[0]
     for a in range(nact):
