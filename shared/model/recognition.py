@@ -41,7 +41,7 @@ def _dirichlet(shape: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def _block_weights(k, nb, c, nk, lb, lg_lb, lg_nb, lg_val, logphi_t, nzw, ll, cand, lp, cum):
+def _block_weights(k, nb, c, nk, lb, lg_lb, lg_tab, logphi_t, nzw, ll, cand, lp, cum):
     """Candidates of block k (k, or a category the object does not use) and the cumulative
     sum of their weights Γ(lb + nb)/Γ(lb) Π phi^c / max. Returns their number."""
     n_cat, n_words = c.shape
@@ -52,10 +52,12 @@ def _block_weights(k, nb, c, nk, lb, lg_lb, lg_nb, lg_val, logphi_t, nzw, ll, ca
             n_nz += 1
     for kk in range(n_cat):
         if kk == k or (nk[kk] == 0 and lb[kk] > 0):
-            if lg_nb[kk] != nb:
-                lg_nb[kk] = nb
-                lg_val[kk] = math.lgamma(lb[kk] + nb) - lg_lb[kk]
-            ll[kk] = lg_val[kk]
+            if nb < lg_tab.shape[1]:
+                if np.isnan(lg_tab[kk, nb]):
+                    lg_tab[kk, nb] = math.lgamma(lb[kk] + nb) - lg_lb[kk]
+                ll[kk] = lg_tab[kk, nb]
+            else:
+                ll[kk] = math.lgamma(lb[kk] + nb) - lg_lb[kk]
         else:
             ll[kk] = 0.0
     for i in range(n_nz):
@@ -113,8 +115,8 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
     cum = np.empty((n_cat, n_words))
     col = np.empty(n_cat)
     bcum = np.empty(n_cat)
-    lg_nb = np.full(n_cat, -1)  # lg_val[k] = lgamma(lb_k + lg_nb[k]) - lgamma(lb_k), the last used
-    lg_val = np.empty(n_cat)
+    # lg_tab[k, nb] = lgamma(lb_k + nb) - lgamma(lb_k), filled as needed (small bags only)
+    lg_tab = np.full((n_cat, n + 1 if n_cat * (n + 1) <= 1 << 18 else 0), np.nan)
     ll = np.empty(n_cat)
     used = np.empty(n_cat, np.int64)
     cand = np.empty(n_cat, np.int64)
@@ -189,7 +191,7 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
                 # candidates and weights whichever k it is in: computed once, then reused.
                 whole = nb == n and lb[k] > 0
                 if not (whole and whole_nc > 0):
-                    nc = _block_weights(k, nb, c, nk, lb, lg_lb, lg_nb, lg_val, logphi_t,
+                    nc = _block_weights(k, nb, c, nk, lb, lg_lb, lg_tab, logphi_t,
                                         nzw, ll, cand, lp, bcum)
                     if whole:
                         whole_nc = nc
