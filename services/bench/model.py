@@ -6,6 +6,19 @@ and the paper's real data when present; for tomotopy the modalities share one vo
 recognition of one object against tomotopy's `infer`, information-gain time per modality at
 K = 100 / 1000 / 10000 particles (20 categories, 25 bins), and one 20-modality greedy step.
 Every number is the median of `--runs` (>= 5) runs. tomotopy is a benchmark-only extra.
+
+Same corpus: both samplers get the pseudo-features our sampler sees, i.e. every bag rescaled
+to the modality weight (the synthetic bags already hold 200 = the weight; the real data's bags
+are rescaled to {v, as, ah: 170, h: 50} for both; before, tomotopy got the raw real-data
+counts, a different and larger corpus). A token update is, for us, one collapsed-Gibbs
+reassignment of one pseudo-feature; the timed sweep also holds the block moves, the table
+counts and beta, and the joint log-likelihood. For tomotopy it is one token of one
+`train` iteration (its HDP resamples each token's table and each table's topic). Both are
+steady state after 30 burn-in sweeps, one thread (our kernels are plain `njit`, no parallel
+loops; tomotopy `workers=1`). Recognition: ours with its defaults (50 burn-in + 1000 kept
+sweeps: the K = 1000 particles the information gain uses) and with 100 sweeps in all (20 + 80),
+tomotopy `infer` with 100 iterations, on the same (rescaled) object; the two are timed
+alternately, run by run, so that a drift of the machine's load hits both alike.
 """
 
 from __future__ import annotations
@@ -42,6 +55,13 @@ def synthetic_corpus(seed=0, n_types=21, per_type=3, n_mod=20, vocab=25, n_feat=
     types = np.repeat(np.arange(n_types), per_type)
     return {f"m{m:02d}": np.stack([rng.multinomial(n_feat, theta[m, t]) for t in types])
             for m in range(n_mod)}
+
+
+def pseudo_features(X, weights):
+    """Every bag rescaled to its modality's weight, as our sampler sees it."""
+    from shared.model.mhdp import rescale_counts
+    return {m: np.stack([rescale_counts(row, int(round(w))) for row in X[m]])
+            for m, w in zip(X, weights, strict=True)}
 
 
 def _docs(X):
@@ -91,17 +111,21 @@ def _tomotopy_tokens_per_s(docs, runs, iters):
     return sum(len(d) for d in docs) * iters / statistics.median(times), model
 
 
-def _tomotopy_infer_ms(model, doc, runs, iters=100):
-    doc_obj = model.make_doc(doc)
-    model.infer(doc_obj, iterations=iters, workers=1)
-    return 1000 * _median(lambda i: model.infer(model.make_doc(doc), iterations=iters, workers=1,
-                                                 ), runs)
-
-
-def _recognition_ms(params, obs, runs, **kw):
+def _recognition_vs_infer_ms(params, obs, model, doc, runs, iters=100, **kw):
+    """(ours, tomotopy infer) in ms, medians of runs timed alternately so that a change of
+    machine load hits both alike."""
     from shared.model.recognition import recognize
     recognize(params, obs, **kw)
-    return 1000 * _median(lambda i: recognize(params, obs, seed=i, **kw), runs)
+    model.infer(model.make_doc(doc), iterations=iters, workers=1)
+    ours, theirs = [], []
+    for i in range(runs):
+        t = time.perf_counter()
+        recognize(params, obs, seed=i, **kw)
+        ours.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        model.infer(model.make_doc(doc), iterations=iters, workers=1)
+        theirs.append(time.perf_counter() - t)
+    return 1000 * statistics.median(ours), 1000 * statistics.median(theirs)
 
 
 def _ig_numbers(runs):
@@ -132,7 +156,11 @@ def run(args) -> int:
     X = synthetic_corpus()
     docs = _docs(X)
     res: dict = {"runs": runs, "sweeps_per_run": iters, "threads": 1,
-                 "corpus": "synthetic 63 objects x 20 modalities x 200 features, 25 bins"}
+                 "corpus": "synthetic 63 objects x 20 modalities x 200 features, 25 bins",
+                 "token_update": {
+                     "ours": "one collapsed-Gibbs reassignment of one pseudo-feature per sweep "
+                             "(the timed sweep also holds block moves, beta, log-likelihood)",
+                     "tomotopy": "one token of one HDPModel.train iteration (workers=1)"}}
     res["gibbs_tokens_per_s"], model = _ours_tokens_per_s(X, 200, runs, iters)
     res["gibbs_tokens_per_s_no_block_moves"], _ = _ours_tokens_per_s(X, 200, runs, iters, False)
     res["tomotopy_hdp_tokens_per_s"], tmodel = _tomotopy_tokens_per_s(docs, runs, iters)
@@ -140,24 +168,29 @@ def run(args) -> int:
     res["n_categories"] = model.n_categories_
     res["gibbs_ratio"] = res["gibbs_tokens_per_s"] / res["tomotopy_hdp_tokens_per_s"]
     obs = {m: X[m][0] for m in X}
-    res["recognition_ms"] = _recognition_ms(model.params_, obs, runs)
-    res["recognition_ms_100_sweeps"] = _recognition_ms(model.params_, obs, runs,
-                                                       n_burnin=20, n_samples=80)
-    res["tomotopy_infer_ms"] = _tomotopy_infer_ms(tmodel, docs[0], runs)
+    res["recognition_ms"], res["tomotopy_infer_ms"] = _recognition_vs_infer_ms(
+        model.params_, obs, tmodel, docs[0], runs)
+    res["recognition_ms_100_sweeps"], infer_ms = _recognition_vs_infer_ms(
+        model.params_, obs, tmodel, docs[0], runs, n_burnin=20, n_samples=80)
     res["recognition_ratio"] = res["recognition_ms"] / res["tomotopy_infer_ms"]
-    res["recognition_ratio_100_sweeps"] = (res["recognition_ms_100_sweeps"]
-                                           / res["tomotopy_infer_ms"])
+    res["recognition_ratio_100_sweeps"] = res["recognition_ms_100_sweeps"] / infer_ms
     try:
         ds = load_dataset(args.data or default_data_dir())
         real = {}
         real["gibbs_tokens_per_s"], rmodel = _ours_tokens_per_s(ds.training, WEIGHTS_EXP1,
                                                                 runs, 100)
-        real["tomotopy_hdp_tokens_per_s"], rt = _tomotopy_tokens_per_s(
-            _docs(ds.training), runs, 100)
+        weights = rmodel.params_.weights
+        train = pseudo_features({m: ds.training[m] for m in rmodel.modalities_}, weights)
+        test = pseudo_features({m: ds.test[m] for m in rmodel.modalities_}, weights)
+        real["tokens"] = int(sum(a.sum() for a in train.values()))
+        real["tomotopy_hdp_tokens_per_s"], rt = _tomotopy_tokens_per_s(_docs(train), runs, 100)
+        real["tomotopy_hdp_topics"] = int(rt.live_k)
+        real["n_categories"] = rmodel.n_categories_
         real["gibbs_ratio"] = real["gibbs_tokens_per_s"] / real["tomotopy_hdp_tokens_per_s"]
         obs = {m: ds.test[m][0] for m in ds.modalities}
-        real["recognition_ms"] = _recognition_ms(rmodel.params_, obs, runs)
-        real["tomotopy_infer_ms"] = _tomotopy_infer_ms(rt, _docs(ds.test)[0], runs)
+        real["recognition_ms"], real["tomotopy_infer_ms"] = _recognition_vs_infer_ms(
+            rmodel.params_, obs, rt, _docs(test)[0], runs)
+        real["recognition_ratio"] = real["recognition_ms"] / real["tomotopy_infer_ms"]
         res["real_data"] = real
     except (OSError, ValueError) as exc:
         res["real_data"] = f"skipped: {exc}"
