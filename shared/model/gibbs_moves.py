@@ -1,0 +1,231 @@
+"""The MHDP sampler's moves besides the token sweep (see `shared.model.gibbs`): the block
+move of an object's features of one category, beta and the table counts, the joint
+log-likelihood, category slots, and the lgamma tables for integer counts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from shared.model.fastrng import step, uniform
+
+
+@njit(cache=True)
+def _sample_log(lp: np.ndarray, n: int, rs: np.ndarray) -> int:
+    mx = lp[0]
+    for i in range(1, n):
+        mx = max(mx, lp[i])
+    total = 0.0
+    for i in range(n):
+        lp[i] = math.exp(lp[i] - mx)
+        total += lp[i]
+    u = uniform(rs) * total
+    acc = 0.0
+    for i in range(n):
+        acc += lp[i]
+        if u < acc:
+            return i
+    return n - 1
+
+
+@njit(cache=True)
+def new_slot(state_nk, act, nact, beta, beta_u, gamma):
+    """Open a category: the first free slot takes a Beta(1, gamma) share of beta_u."""
+    slot = 0
+    while state_nk[slot] > 0 or beta[slot] > 0:
+        slot += 1
+    b = np.random.beta(1.0, gamma)
+    beta[slot] = b * beta_u[0]
+    beta_u[0] -= beta[slot]
+    act[nact] = slot
+    return slot
+
+
+@njit(cache=True)
+def kill_slot(k, act, nact, beta, beta_u):
+    beta_u[0] += beta[k]
+    beta[k] = 0.0
+    for a in range(nact):
+        if act[a] == k:
+            act[a] = act[nact - 1]
+            break
+    return nact - 1
+
+
+@njit(cache=True)
+def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, inv,
+                act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow, lgd, drow,
+                lp, ll, cand, cnt, words, blk, rs):
+    """Relabel all of object j's features of category k at once (the CRF dish step for the
+    union of j's tables serving k): among k, the live categories j does not use, and a fresh
+    one, with weight Γ(lam β + n)/Γ(lam β) times the Dirichlet-multinomial of the block.
+    `lgw[wrow[m], n]` = lgamma(n + alpha_m), `lgd[drow[m], n]` = lgamma(n + V_m alpha_m)."""
+    kc = beta.size
+    n_mod = vsz.size
+    cnt_m = np.zeros(n_mod, np.int64)
+    used = np.empty(kc, np.int64)
+    for j in range(obj_start.size - 1):
+        nu = 0
+        for a in range(nact):
+            if n_jk[j, act[a]] > 0:
+                used[nu] = act[a]
+                nu += 1
+        for u in range(nu):
+            k = used[u]
+            n_blk = n_jk[j, k]
+            n_words = 0
+            n_tok = 0
+            cnt_m[:] = 0
+            for i in range(obj_start[j], obj_start[j + 1]):
+                if z[i] == k:
+                    w = tok_w[i]
+                    if cnt[w] == 0:
+                        words[n_words] = w
+                        n_words += 1
+                    cnt[w] += 1
+                    cnt_m[tok_mod[i]] += 1
+                    blk[n_tok] = i
+                    n_tok += 1
+            # take the block out
+            n_jk[j, k] -= n_blk
+            n_k[k] -= n_blk
+            for t in range(n_words):
+                n_wk[words[t], k] -= cnt[words[t]]
+            for m in range(n_mod):
+                if cnt_m[m] > 0:
+                    n_km[k, m] -= cnt_m[m]
+                    inv[m, k] = 1.0 / (n_km[k, m] + vsz[m] * alpha[m])
+            nc = 0
+            for a in range(nact):
+                kk = act[a]
+                if kk == k or n_jk[j, kk] == 0:
+                    cand[nc] = kk
+                    ll[nc] = 0.0
+                    nc += 1
+            fll = 0.0
+            for t in range(n_words):
+                w = words[t]
+                cw = cnt[w]
+                r = wrow[word_mod[w]]
+                for c in range(nc):
+                    n = n_wk[w, cand[c]]
+                    ll[c] += lgw[r, n + cw] - lgw[r, n]
+                fll += lgw[r, cw] - lgw[r, 0]
+            for m in range(n_mod):
+                cm = cnt_m[m]
+                if cm > 0:
+                    r = drow[m]
+                    for c in range(nc):
+                        n = n_km[cand[c], m]
+                        ll[c] -= lgd[r, n + cm] - lgd[r, n]
+                    fll -= lgd[r, cm] - lgd[r, 0]
+            for c in range(nc):
+                lb = lam * beta[cand[c]]
+                lp[c] = math.lgamma(lb + n_blk) - math.lgamma(lb) + ll[c]
+            fresh = -1
+            if nact < kc:
+                b_new = np.random.beta(1.0, gamma) * beta_u[0]
+                lb = lam * b_new
+                cand[nc] = -1
+                lp[nc] = math.lgamma(lb + n_blk) - math.lgamma(lb) + fll
+                fresh = nc
+                nc += 1
+            c = _sample_log(lp, nc, rs)
+            if c == fresh:
+                kk = new_slot(n_k, act, nact, beta, beta_u, gamma)
+                beta_u[0] += beta[kk] - b_new
+                beta[kk] = b_new
+                nact += 1
+            else:
+                kk = cand[c]
+            # put it back, in category kk
+            if kk != k:
+                for t in range(n_tok):
+                    z[blk[t]] = kk
+            n_jk[j, kk] += n_blk
+            n_k[kk] += n_blk
+            for t in range(n_words):
+                n_wk[words[t], kk] += cnt[words[t]]
+                cnt[words[t]] = 0
+            for m in range(n_mod):
+                if cnt_m[m] > 0:
+                    n_km[kk, m] += cnt_m[m]
+                    inv[m, kk] = 1.0 / (n_km[kk, m] + vsz[m] * alpha[m])
+            if kk != k and n_k[k] == 0:
+                nact = kill_slot(k, act, nact, beta, beta_u)
+    return nact
+
+
+@njit(cache=True)
+def sample_beta(n_jk, act, nact, beta, beta_u, lam, gamma, rs):
+    """Antoniak table counts m_jk, then beta ~ Dir(m_.k..., gamma). Returns the table total."""
+    total = 0.0
+    m_tot = 0
+    s = rs[0]
+    for a in range(nact):
+        k = act[a]
+        lb = lam * beta[k]
+        m_k = 0
+        for j in range(n_jk.shape[0]):
+            for i in range(n_jk[j, k]):
+                s, x = step(s)
+                m_k += x * (lb + i) < lb
+        m_tot += m_k
+        beta[k] = np.random.gamma(m_k, 1.0)
+        total += beta[k]
+    rs[0] = s
+    beta_u[0] = np.random.gamma(gamma, 1.0)
+    total += beta_u[0]
+    for a in range(nact):
+        beta[act[a]] /= total
+    beta_u[0] /= total
+    return m_tot
+
+
+@njit(cache=True)
+def joint_loglik(n_jk, n_wk, n_km, act, nact, beta, lam, word_mod, vsz, lgw, wrow, lgd, drow):
+    """log p(x | z) (Dirichlet-multinomial per category and modality) + log p(z | beta, lam)."""
+    ll = 0.0
+    for a in range(nact):
+        k = act[a]
+        for m in range(vsz.size):
+            ll += lgd[drow[m], 0] - lgd[drow[m], n_km[k, m]]
+        for w in range(n_wk.shape[0]):
+            n = n_wk[w, k]
+            if n > 0:
+                r = wrow[word_mod[w]]
+                ll += lgw[r, n] - lgw[r, 0]
+    for j in range(n_jk.shape[0]):
+        n_j = 0
+        for a in range(nact):
+            k = act[a]
+            c = n_jk[j, k]
+            if c > 0:
+                n_j += c
+                ll += math.lgamma(lam * beta[k] + c) - math.lgamma(lam * beta[k])
+        ll += math.lgamma(lam) - math.lgamma(lam + n_j)
+    return ll
+
+
+@njit(cache=True)
+def lgamma_tables(values, n_max):
+    """Rows of lgamma(n + v), n = 0..n_max, one per distinct value; returns (table, row)."""
+    row = np.empty(values.size, np.int64)
+    first = np.empty(values.size, np.int64)
+    n_rows = 0
+    for m in range(values.size):
+        row[m] = -1
+        for r in range(n_rows):
+            if values[first[r]] == values[m]:
+                row[m] = r
+        if row[m] < 0:
+            first[n_rows] = m
+            row[m] = n_rows
+            n_rows += 1
+    table = np.empty((n_rows, n_max + 1))
+    for r in range(n_rows):
+        for n in range(n_max + 1):
+            table[r, n] = math.lgamma(n + values[first[r]])
+    return table, row
