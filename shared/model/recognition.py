@@ -246,7 +246,13 @@ def observation_counts(params: ModelParams, observation: Mapping[str, np.ndarray
 def recognize(params: ModelParams, observation: Mapping[str, np.ndarray], n_samples: int = 1000,
               seed: int = 0, n_burnin: int = 50, thin: int = 1, block_moves: bool = True
               ) -> Belief:
-    """Category posterior of a new object given the observed modalities' bags."""
+    """Category posterior of a new object given the observed modalities' bags.
+
+    Sweeps: `n_burnin` (default 50) discarded, then `n_samples * thin` with every `thin`-th
+    kept. The default keeps all of 1000 consecutive sweeps: the K = 1000 particles the
+    information gain averages over. They are autocorrelated, but each is Rao-Blackwellised and
+    thinning would only add sweeps. The chain starts with all features in one category, drawn
+    with probability ∝ beta_k prod phi_k(x), which is why a short burn-in suffices."""
     for name, v, low in (("n_samples", n_samples, 1), ("n_burnin", n_burnin, 0),
                          ("thin", thin, 1), ("seed", seed, 0)):
         if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < low:
