@@ -40,10 +40,19 @@ def action_map(modalities, given: dict[str, str] | None = None) -> dict[str, str
 
 
 def durations_by_modality(action_modality: dict[str, str],
-                          action_duration: dict[str, float] | None) -> dict[str, float]:
+                          action_duration: dict[str, float] | None,
+                          required: bool = False) -> dict[str, float] | None:
+    """Seconds per modality: each action's announced duration, else the paper's default for a
+    paper action. When some action has neither: a ContractError naming it if `required`
+    (cost-aware planning, a time budget), else None (planning without durations)."""
     src = action_duration or {}
-    return {mod: float(src.get(a, DEFAULT_DURATIONS.get(a, 1.0)))
-            for a, mod in action_modality.items()}
+    missing = [a for a in action_modality if a not in src and a not in DEFAULT_DURATIONS]
+    if missing:
+        if required:
+            raise ContractError("action_duration", f"no duration known for action(s) "
+                                f"{', '.join(missing)}", "missing")
+        return None
+    return {mod: float(src.get(a, DEFAULT_DURATIONS.get(a))) for a, mod in action_modality.items()}
 
 
 @dataclass
@@ -83,7 +92,9 @@ class LiveEpisode:
         self.planner = EpisodePlanner(
             params, initial, settings.policy, event.seed, settings.budget,
             settings.stop_threshold,
-            durations_by_modality(self.action_modality, event.action_duration),
+            durations_by_modality(self.action_modality, event.action_duration,
+                                  settings.policy == "cost_aware"
+                                  or settings.time_budget is not None),
             settings.time_budget)
 
     def decide(self, belief, step: int):
@@ -103,7 +114,7 @@ class LiveEpisode:
 
 
 def answer(params, q: m.PlanQuery, settings: Settings, action_modality: dict[str, str],
-           durations: dict[str, float]) -> m.PlanReply:
+           durations: dict[str, float] | None) -> m.PlanReply:
     """The reply to one plan query (ContractError naming the field for a bad one)."""
     t0 = time.perf_counter()
     if q.policy not in POLICIES:
@@ -125,6 +136,9 @@ def answer(params, q: m.PlanQuery, settings: Settings, action_modality: dict[str
                                 f"exceed {MAX_PARTICLES}", "too_large")
         observed = [mod for mod in params.modalities if mod in q.belief.observed]
         belief = q.belief.to_belief()
+    if q.policy == "cost_aware" and durations is None:
+        raise ContractError("policy", "cost_aware needs every action's duration; this planner "
+                            "knows them only once an episode announces them", "missing")
     modality_action = {mod: a for a, mod in action_modality.items()}
     fixed = list(observed)
     if q.candidates is not None:
