@@ -17,10 +17,10 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-#: The paper's actions and the modality (file suffix) each one reveals.
-PAPER_ACTION_MODALITY: dict[str, str] = {"look": "v", "grasp": "h", "hit": "ah", "shake": "as"}
-#: Default action durations in simulated seconds (the planner's action cost).
-DEFAULT_DURATIONS: dict[str, float] = {"look": 2.0, "grasp": 3.0, "hit": 1.5, "shake": 4.0}
+from shared.contract.actions import DEFAULT_DURATIONS, PAPER_ACTION_MODALITY
+
+__all__ = ["DEFAULT_DURATIONS", "PAPER_ACTION_MODALITY", "RawObservation", "World",
+           "WorldError", "check_action"]
 
 
 class WorldError(ValueError):

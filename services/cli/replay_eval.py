@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.cli.replay_world import Divergence, RecordedWorld
-from services.planner.logic import action_map, durations_by_modality
 from shared.agentconfig import optional
+from shared.contract.actions import action_map, durations_by_modality
 from shared.model.episode import EpisodePlanner, recognize_step, remaining_step
 
 BELIEF_ATOL = 1e-12
@@ -62,7 +62,9 @@ class _Agent:
         self.planner = EpisodePlanner(
             params, self.initial, pc.policy, self.seed, optional(pc.budget),
             optional(pc.stop_threshold),
-            durations_by_modality(self.am, ep.start.action_duration), optional(pc.time_budget))
+            durations_by_modality(self.am, ep.start.action_duration, pc.policy == "cost_aware"
+                                  or optional(pc.time_budget) is not None),
+            optional(pc.time_budget))
         self.kwargs = {"n_burnin": cfg.inference.n_burnin}
 
     def belief(self, observation, step):

@@ -17,42 +17,12 @@ from dataclasses import dataclass
 
 from shared.contract import ContractError
 from shared.contract import messages as m
+from shared.contract.actions import action_map, durations_by_modality
 from shared.model.episode import POLICIES, EpisodePlanner, recognize_step, remaining_step
 from shared.model.infogain import GainEstimate
-from sim.world import DEFAULT_DURATIONS, PAPER_ACTION_MODALITY
 
 MAX_SAMPLES = 20_000  # IG costs O(K^2 V): bound what a query may ask for
 MAX_PARTICLES = 20_000
-
-
-def action_map(modalities, given: dict[str, str] | None = None) -> dict[str, str]:
-    """action -> modality for a model: the world's map if given, else the paper's names when
-    every modality is one of the paper's, else each action named after its modality."""
-    mods = tuple(modalities)
-    if given:
-        out = {a: mod for a, mod in given.items() if mod in mods}
-        if set(out.values()) == set(mods):
-            return out
-    paper = {mod: a for a, mod in PAPER_ACTION_MODALITY.items()}
-    if all(mod in paper for mod in mods):
-        return {paper[mod]: mod for mod in mods}
-    return {mod: mod for mod in mods}
-
-
-def durations_by_modality(action_modality: dict[str, str],
-                          action_duration: dict[str, float] | None,
-                          required: bool = False) -> dict[str, float] | None:
-    """Seconds per modality: each action's announced duration, else the paper's default for a
-    paper action. When some action has neither: a ContractError naming it if `required`
-    (cost-aware planning, a time budget), else None (planning without durations)."""
-    src = action_duration or {}
-    missing = [a for a in action_modality if a not in src and a not in DEFAULT_DURATIONS]
-    if missing:
-        if required:
-            raise ContractError("action_duration", f"no duration known for action(s) "
-                                f"{', '.join(missing)}", "missing")
-        return None
-    return {mod: float(src.get(a, DEFAULT_DURATIONS.get(a))) for a, mod in action_modality.items()}
 
 
 @dataclass

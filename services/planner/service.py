@@ -11,19 +11,14 @@ import time
 
 import numpy as np
 
-from services.planner.logic import (
-    LiveEpisode,
-    Settings,
-    action_map,
-    answer,
-    durations_by_modality,
-)
+from services.planner.logic import LiveEpisode, Settings, answer
 from shared.agentconfig import AgentConfig, optional
 from shared.bus.base import QueryError
 from shared.bus.service import Service
 from shared.config import ConfigError
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
+from shared.contract.actions import action_map, durations_by_modality
 from shared.contract.model_check import model_params
 from shared.model.episode import POLICIES, recognize_step
 from shared.model.infogain import information_gains

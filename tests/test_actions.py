@@ -1,11 +1,11 @@
-"""The planner's pure helpers: action durations are announced or the paper's, never guessed."""
+"""Action helpers of the contract: action durations are announced or the paper's, never guessed."""
 
 from __future__ import annotations
 
 import pytest
 
-from services.planner.logic import durations_by_modality
 from shared.contract import ContractError
+from shared.contract.actions import durations_by_modality
 
 
 def test_durations_announced_override_the_paper_defaults():
