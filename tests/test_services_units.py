@@ -110,3 +110,18 @@ def test_simdriver_performs_decisions_and_ends_episodes(driver):
     s.tick()  # no decision in time
     assert _sent(bus, "episode", m.EpisodeEvent)[-1].reason == "timeout"
     assert s.done
+
+
+def test_inference_rejects_an_unknown_initial_action_and_keeps_its_episode(model_dir,
+                                                                          exp1_dir):
+    bus = MemoryBus()
+    s = _service(InferenceService, agent_sets(model_dir, exp1_dir), bus)
+    ev = m.EpisodeEvent(header=m.header(ROBOT, "test/t", 1, 0), event="start", object_id="o",
+                        seed=9, world="w", initial=["look"])
+    bad = m.EpisodeEvent(header=m.header(ROBOT, "test/t", 2, 0), event="start", object_id="o",
+                         seed=9, world="w", initial=["sniff"])
+    bus.publish(keys.episode(ROBOT), encode(ev))
+    bus.publish(keys.episode(ROBOT), encode(bad))
+    _drain(s)
+    assert s.counters["handler_errors"] == 1
+    assert list(s.episodes) == [1] and s.episodes[1].initial == ("v",)
