@@ -68,8 +68,11 @@ class RecordedWorld:
         if o.raw is not None:
             r = o.raw
             return RawObservation(object_id, action, r.modality, r.duration_s, dict(r.data))
-        return RawObservation(object_id, action, self.action_modality.get(action, ""),
-                              self.action_duration.get(action, 0.0), {"counts": o.counts})
+        if action not in self.action_modality or action not in self.action_duration:
+            raise Divergence(f"the recording announces no modality or duration for action "
+                             f"{action!r}")
+        return RawObservation(object_id, action, self.action_modality[action],
+                              self.action_duration[action], {"counts": o.counts})
 
     def bag(self, object_id: str, action: str) -> np.ndarray:
         """The recorded bag of features for the observation ``perform`` would return."""
