@@ -78,6 +78,20 @@ def test_spec_errors(tmp_path, extra, words):
         load_spec(_spec(tmp_path, SPEC.format(ep="tcp/127.0.0.1:7999") + extra))
 
 
+@pytest.mark.parametrize("old, new, words", [
+    ("grace_s = 3", 'grace_s = "3s"', "launch.grace_s must be a number of seconds"),
+    ("ready_timeout_s = 20", "ready_timeout_s = -1", "launch.ready_timeout_s must be"),
+    ("backoff_s = [0.2, 2.0]", 'backoff_s = [0.2, "x"]', "launch.backoff_s must be"),
+    ("grace_s = 3", 'grace_s = 3\nset = "bus.heartbeat_s=1"', "launch.set must be a list"),
+    ('service = "echo"', 'service = "echo"\nenv = "A=1"', "env must be a table"),
+])
+def test_spec_value_type_errors(tmp_path, old, new, words):
+    text = SPEC.format(ep="tcp/127.0.0.1:7999")
+    assert old in text
+    with pytest.raises(ConfigError, match=words):
+        load_spec(_spec(tmp_path, text.replace(old, new, 1)))
+
+
 def test_shipped_specs_parse():
     for name in ("local", "robot", "planner"):
         spec = load_spec(REPO / "deploy" / f"{name}.toml")

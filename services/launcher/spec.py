@@ -23,6 +23,7 @@
 
 from __future__ import annotations
 
+import math
 import shlex
 import sys
 from dataclasses import dataclass, field
@@ -67,6 +68,19 @@ def _chunk(value, what: str) -> str:
         raise ConfigError(str(e)) from None
 
 
+def _seconds(value, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (
+            math.isfinite(value) and value >= 0):
+        raise ConfigError(f"{what} must be a number of seconds >= 0, got {value!r}")
+    return float(value)
+
+
+def _strings(value, what: str) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(x, str) for x in value):
+        raise ConfigError(f"{what} must be a list of strings, got {value!r}")
+    return value
+
+
 def _saguri(argv: list[str]) -> list[str]:
     if argv and argv[0] == "saguri":
         return [sys.executable, "-m", "services.cli", *argv[1:]]
@@ -95,8 +109,11 @@ def load_spec(path: str | Path, sets: list[str] = (), only: list[str] = (),
     config = (path.parent / config).resolve() if config else None
     if config is not None and not config.is_file():
         raise ConfigError(f"{where}: launch.config {config} not found")
-    all_sets = (*launch.get("set", []), *sets)
-    backoff = tuple(float(x) for x in launch.get("backoff_s", [0.5, 10.0]))
+    all_sets = (*_strings(launch.get("set", []), f"{where}: launch.set"), *sets)
+    backoff = launch.get("backoff_s", [0.5, 10.0])
+    if not isinstance(backoff, list):
+        raise ConfigError(f"{where}: launch.backoff_s must be [first, largest] seconds")
+    backoff = tuple(_seconds(x, f"{where}: launch.backoff_s") for x in backoff)
     if len(backoff) != 2 or not 0 < backoff[0] <= backoff[1]:
         raise ConfigError(f"{where}: launch.backoff_s must be [first, largest] seconds")
     procs, names = [], set()
@@ -138,7 +155,10 @@ def load_spec(path: str | Path, sets: list[str] = (), only: list[str] = (),
                 for s in all_sets:
                     argv += ["--set", s]
         argv += args
-        env = {str(k): str(v) for k, v in p.get("env", {}).items()}
+        env = p.get("env", {})
+        if not isinstance(env, dict):
+            raise ConfigError(f"{at} ({name}): env must be a table, got {env!r}")
+        env = {str(k): str(v) for k, v in env.items()}
         procs.append(ProcessSpec(name, tuple(_saguri(argv)), service, restart, ready, env))
     if only:
         missing = set(only) - names
@@ -147,6 +167,7 @@ def load_spec(path: str | Path, sets: list[str] = (), only: list[str] = (),
         procs = [p for p in procs if p.name in only]
     if not procs:
         raise ConfigError(f"{where}: no [[process]] to start")
-    return LaunchSpec(path, robot, connect, config, tuple(all_sets),
-                      float(launch.get("ready_timeout_s", 60)), float(launch.get("grace_s", 5)),
+    ready_timeout = _seconds(launch.get("ready_timeout_s", 60), f"{where}: launch.ready_timeout_s")
+    grace = _seconds(launch.get("grace_s", 5), f"{where}: launch.grace_s")
+    return LaunchSpec(path, robot, connect, config, tuple(all_sets), ready_timeout, grace,
                       backoff, tuple(procs))
