@@ -164,8 +164,8 @@ def test_encode_refuses_unsupported_dtypes():
 
 
 def test_model_params_and_belief_travel_through_the_contract():
-    params_mod = pytest.importorskip("shared.model.params")
     from shared.contract.model_check import model_params, model_reply
+    from shared.model import params as params_mod
 
     p = params_mod.ModelParams(modalities=("v", "h"),
                                phi=(np.full((3, 4), 0.25), np.full((3, 2), 0.5)),

@@ -47,8 +47,7 @@ def test_table_names_real_messages_and_qos():
 
 
 def test_readme_key_table_matches_code():
-    if not README.exists():
-        pytest.skip("README.md not written yet")
+    assert README.exists(), "README.md must document the key table"
     text = README.read_text()
     assert BEGIN in text and END in text, f"README.md must contain {BEGIN} ... {END}"
     block = re.search(re.escape(BEGIN) + r"\n(.*?)" + re.escape(END), text, re.S)
