@@ -5,7 +5,7 @@ Hypothetical observations are drawn as per-bin counts by inverse CDF: counts[k, 
 ``counts_linear`` bins each uniform (no preparation), ``counts_sorted`` walks uniforms that are
 sorted per particle (O(n + V) per particle; the sort is shared by every candidate modality that
 uses the same uniforms). ``eq3_terms`` evaluates the eq. (3) terms in float32 without
-materialising the (K, D) log-likelihood matrix (row blocks of it, by BLAS).
+materialising the (K, D) log-likelihood matrix.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ LOG_FLOOR = 1e-30
 _EXP_FLOOR = np.float32(-80.0)  # exp(-80) ~ 2e-35: negligible next to the row maximum's 1
 _LOG2E = np.float32(1.4426950408889634)
 _LN2 = np.float32(0.6931471805599453)
-_BLOCK = 64  # rows of the log-likelihood matrix per BLAS call
 
 
 @njit(cache=True, fastmath=True)
@@ -114,14 +113,50 @@ def _sum_exp(row, mx, tmp, bits):
 
 
 @njit(cache=True, fastmath=True)
+def _row_pair(counts, i0, i1, logp_t, log_mult, r0, r1):
+    """r0, r1 = log_mult + counts[i0 | i1] @ logp_t. Four codebook rows per pass and two output
+    rows at once: each loaded log p feeds two FMAs and each stored row value four (the plain
+    one-row form is bound by its stores)."""
+    v = counts.shape[1]
+    d = logp_t.shape[1]
+    v4 = v - v % 4
+    r0[:] = log_mult
+    r1[:] = log_mult
+    for a in range(0, v4, 4):
+        c0, c1, c2, c3 = counts[i0, a], counts[i0, a + 1], counts[i0, a + 2], counts[i0, a + 3]
+        e0, e1, e2, e3 = counts[i1, a], counts[i1, a + 1], counts[i1, a + 2], counts[i1, a + 3]
+        l0, l1, l2, l3 = logp_t[a], logp_t[a + 1], logp_t[a + 2], logp_t[a + 3]
+        for j in range(d):
+            x0, x1, x2, x3 = l0[j], l1[j], l2[j], l3[j]
+            r0[j] += c0 * x0 + c1 * x1 + c2 * x2 + c3 * x3
+            r1[j] += e0 * x0 + e1 * x1 + e2 * x2 + e3 * x3
+    for a in range(v4, v):
+        c0, e0, l0 = counts[i0, a], counts[i1, a], logp_t[a]
+        for j in range(d):
+            r0[j] += c0 * l0[j]
+            r1[j] += e0 * l0[j]
+
+
+@njit(cache=True, fastmath=True)
+def _row_max(row):
+    """max(row); eight running maxima, so that LLVM vectorises it (one does not)."""
+    d = row.shape[0]
+    d8 = d - d % 8
+    b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = row[0]
+    for j in range(0, d8, 8):
+        b0, b1, b2, b3 = max(b0, row[j]), max(b1, row[j + 1]), max(b2, row[j + 2]), max(
+            b3, row[j + 3])
+        b4, b5, b6, b7 = max(b4, row[j + 4]), max(b5, row[j + 5]), max(b6, row[j + 6]), max(
+            b7, row[j + 7])
+    mx = max(max(max(b0, b1), max(b2, b3)), max(max(b4, b5), max(b6, b7)))
+    for j in range(d8, d):
+        mx = max(mx, row[j])
+    return mx
+
+
+@njit(cache=True, fastmath=True)
 def _row_term(row, own_j, log_mult, log_k, tmp, bits):
-    """The eq. (3) term of one row of counts @ logp_t (log_mult is added here)."""
-    mx = np.float32(-np.inf)
-    for j in range(row.shape[0]):
-        x = row[j] + log_mult[j]
-        row[j] = x
-        if x > mx:
-            mx = x
+    mx = _row_max(row)
     s = _sum_exp(row, mx, tmp, bits)
     return (row[own_j] - log_mult[own_j]) - (mx + math.log(s) - log_k)
 
@@ -129,16 +164,15 @@ def _row_term(row, own_j, log_mult, log_k, tmp, bits):
 @njit(cache=True, fastmath=True)
 def eq3_terms(counts, logp_t, log_mult, own, log_k, out):
     """out[i] = L[i, own[i]] - log((1/K) sum_u mult_u exp L[i, u]) with L = counts @ logp_t,
-    u over the distinct particles (multiplicity mult_u). L is made _BLOCK rows at a time by
-    float32 BLAS (faster than any loop here; the block stays in L2), never as a whole."""
+    u over the distinct particles (multiplicity mult_u), two rows at a time in L1."""
     k = counts.shape[0]
     d = logp_t.shape[1]
-    blk = np.empty((_BLOCK, d), dtype=np.float32)
+    r0 = np.empty(d, dtype=np.float32)
+    r1 = np.empty(d, dtype=np.float32)
     tmp = np.empty(d, dtype=np.float32)
     bits = np.empty(d, dtype=np.int32)
-    for i0 in range(0, k, _BLOCK):
-        i1 = min(i0 + _BLOCK, k)
-        rows = blk[: i1 - i0]
-        np.dot(counts[i0:i1], logp_t, rows)
-        for r in range(i1 - i0):
-            out[i0 + r] = _row_term(rows[r], own[i0 + r], log_mult, log_k, tmp, bits)
+    for i in range(0, k, 2):
+        i1 = min(i + 1, k - 1)  # odd K: the last row is evaluated twice
+        _row_pair(counts, i, i1, logp_t, log_mult, r0, r1)
+        out[i] = _row_term(r0, own[i], log_mult, log_k, tmp, bits)
+        out[i1] = _row_term(r1, own[i1], log_mult, log_k, tmp, bits)
