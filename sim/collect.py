@@ -66,6 +66,9 @@ def collect(out, trials: int = 3, seed: int = 0, sizes: dict[str, int] | None = 
         raise ValueError(f"trials must be >= 1, got {trials}")
     out = Path(out)
     sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
+    if set(sizes) != set(MODALITIES):
+        raise ValueError(f"sizes: one codebook size for each of {', '.join(MODALITIES)} needed, "
+                         f"got {', '.join(map(repr, sizes)) or 'none'}")
     world = MujocoWorld()
     plan = [("training", o, t) for o in TRAINING for t in range(trials)]
     plan += [("test", o, 0) for o in TRAINING] + [("novel", o, 0) for o in NOVEL]

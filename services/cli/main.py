@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 COMMAND_MODULES = [
@@ -47,6 +48,11 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except ValueError as e:  # the project's bad-input errors (ConfigError, DatasetError, ...)
+        if os.environ.get("SAGURI_LOG", "").upper() == "DEBUG":
+            raise
+        print(f"saguri: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
