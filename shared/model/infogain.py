@@ -22,15 +22,19 @@ this is the usual approximation). The estimator is consistent and, for
 finite K, biased; ``shared.model.exact`` computes the exact value on small cases.
 
 Common random numbers. Features are drawn by inverse CDF from uniforms. For a given seed,
-slot i of a joint observation uses the uniform matrix U_i (K, N_max) from the stream
-``derive_seed(seed, "uniforms", i)``; every single-modality gain uses slot 0, so all candidate
-actions of one decision see the same uniforms (two modalities with identical feature
-distributions get identical estimates; near-ties are not decided by noise). In a joint set the
-modalities take slots 0, 1, ... in the order given, so they are conditionally independent given k.
+slot i of a joint observation uses the float32 uniform matrix U_i (N_max, K) from the stream
+``derive_seed(seed, "uniforms", i)`` (multiples of 2^-24: a bin's draw probability is its
+probability to within 6e-8; half the memory traffic and sort time of float64; the matrices and
+their per-particle sorts are kept in a small LRU cache, read-only); every single-modality gain
+uses slot 0, so all candidate actions of one decision see the same uniforms (two modalities with
+identical feature distributions get identical estimates; near-ties are not decided by noise). In
+a joint set the modalities take slots 0, 1, ... in the order given, so they are conditionally
+independent given k.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -87,10 +91,14 @@ def _check_phi(name: str, phi, n_cat: int) -> np.ndarray:
     return phi
 
 
+@functools.lru_cache(maxsize=4)
 def _uniforms(seed: int, slot: int, k: int, n: int) -> np.ndarray:
-    """(n, K) uniforms, feature-major: the first n' < n rows do not depend on n."""
+    """(n, K) float32 uniforms, feature-major: the first n' < n rows do not depend on n.
+    Read-only and cached: lazy greedy and set evaluations reuse the same seed's uniforms."""
     rng = np.random.default_rng(derive_seed(int(seed), "uniforms", slot))
-    return rng.random((n, k))
+    u = rng.random((n, k), dtype=np.float32)
+    u.flags.writeable = False
+    return u
 
 
 def _cdf(p: np.ndarray) -> np.ndarray:
@@ -126,10 +134,13 @@ def _distinct(particles: np.ndarray):
     return uniq, own.astype(np.int64), np.log(mult).astype(np.float32)
 
 
-def _sorted_prefix(u: np.ndarray, n: int) -> np.ndarray:
-    """(K, n): the first n uniforms of each particle (rows of u (>= n, K)), sorted."""
-    s = np.ascontiguousarray(u[:n].T)
+@functools.lru_cache(maxsize=4)
+def _sorted_prefix(seed: int, k: int, n_max: int, n: int) -> np.ndarray:
+    """(K, n): the first n slot-0 uniforms of each particle (of _uniforms(seed, 0, k, n_max)),
+    sorted; read-only and cached like them."""
+    s = np.ascontiguousarray(_uniforms(seed, 0, k, n_max)[:n].T)
     s.sort(axis=1)
+    s.flags.writeable = False
     return s
 
 
@@ -200,10 +211,11 @@ def information_gains(belief_or_particles, params, candidates: Iterable[str],
     phis, ns = _arrays_for(particles, params, cands)
     if not cands:
         return {}
-    u0 = _uniforms(seed, 0, particles.shape[0], max(ns))  # shared by all candidates
+    k, n_max = particles.shape[0], max(ns)
+    u0 = _uniforms(seed, 0, k, n_max)  # shared by all candidates
     distinct = _distinct(particles)
     # Candidates with the same N^m share the uniforms' per-particle sort (it pays from two on).
-    sorted_u = {n: _sorted_prefix(u0, n) for n in set(ns) if ns.count(n) > 1}
+    sorted_u = {n: _sorted_prefix(seed, k, n_max, n) for n in set(ns) if ns.count(n) > 1}
     return {m: _joint_gain(particles, [phi], [n], seed, u0, distinct, sorted_u.get(n))
             for m, phi, n in zip(cands, phis, ns, strict=True)}
 
