@@ -90,6 +90,18 @@ class AgentConfig(ServiceConfig):
     planner: PlannerConfig = field(default_factory=PlannerConfig)
 
 
-def optional(value: float | int) -> float | int | None:
-    """-1 style "off" values of the config -> None."""
-    return None if value < 0 else value
+def optional(value: float | int, key: str) -> float | int | None:
+    """The config's -1 "off" value -> None; another negative value is a ConfigError naming
+    `key` (a typo must not silently switch a limit off)."""
+    if value == -1:
+        return None
+    if value < 0:
+        raise ConfigError(f"{key}: -1 (off) or a value >= 0 expected, got {value!r}")
+    return value
+
+
+def planner_limits(pc: PlannerConfig) -> tuple[int | None, float | None, float | None]:
+    """(budget, stop_threshold, time_budget) of the planner section, None where off."""
+    return (optional(pc.budget, "planner.budget"),
+            optional(pc.stop_threshold, "planner.stop_threshold"),
+            optional(pc.time_budget, "planner.time_budget"))

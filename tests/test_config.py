@@ -99,3 +99,13 @@ def test_zenoh_config_refuses_multicast_and_clients_without_router():
         zenoh_config(BusConfig(mode="server"))
     with pytest.raises(ConfigError, match="bus.cfg"):
         zenoh_config(BusConfig(cfg=["no/such/key:1"]))
+
+
+def test_planner_limits_off_only_at_minus_one():
+    from shared.agentconfig import AgentConfig, planner_limits
+
+    cfg = load_config(AgentConfig, None, ["planner.budget=2", "planner.time_budget=0"])
+    assert planner_limits(cfg.planner) == (2, None, 0.0)
+    cfg = load_config(AgentConfig, None, ["planner.stop_threshold=-0.05"])
+    with pytest.raises(ConfigError, match="planner.stop_threshold.*-0.05"):
+        planner_limits(cfg.planner)

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.cli.replay_world import Divergence, RecordedWorld
-from shared.agentconfig import optional
+from shared.agentconfig import planner_limits
 from shared.contract.actions import action_map, durations_by_modality
 from shared.model.episode import EpisodePlanner, recognize_step, remaining_step
 
@@ -59,12 +59,11 @@ class _Agent:
         pc = cfg.planner
         self.seed = ep.start.seed
         self.initial = [self.am[a] for a in ep.start.initial]
-        self.planner = EpisodePlanner(
-            params, self.initial, pc.policy, self.seed, optional(pc.budget),
-            optional(pc.stop_threshold),
-            durations_by_modality(self.am, ep.start.action_duration, pc.policy == "cost_aware"
-                                  or optional(pc.time_budget) is not None),
-            optional(pc.time_budget))
+        budget, stop_threshold, time_budget = planner_limits(pc)
+        durations = durations_by_modality(self.am, ep.start.action_duration,
+                                          pc.policy == "cost_aware" or time_budget is not None)
+        self.planner = EpisodePlanner(params, self.initial, pc.policy, self.seed, budget,
+                                      stop_threshold, durations, time_budget)
         self.kwargs = {"n_burnin": cfg.inference.n_burnin}
 
     def belief(self, observation, step):

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from services.planner.logic import LiveEpisode, Settings, answer
-from shared.agentconfig import AgentConfig, optional
+from shared.agentconfig import AgentConfig, planner_limits
 from shared.bus.base import QueryError
 from shared.bus.service import Service
 from shared.config import ConfigError
@@ -40,8 +40,7 @@ class PlannerService(Service):
                               f"got {pc.policy!r}")
         self.params, given = self._load_model()
         self.model_id = self.params.model_id
-        self.settings = Settings(pc.policy, optional(pc.budget), optional(pc.stop_threshold),
-                                 optional(pc.time_budget), pc.n_samples,
+        self.settings = Settings(pc.policy, *planner_limits(pc), pc.n_samples,
                                  {"n_burnin": pc.n_burnin})
         self._set_actions(given, None)
         self.episodes: dict[int, LiveEpisode] = {}
