@@ -108,26 +108,21 @@ def greedy_maximize(f: SetFunction, ground: Sequence[str], k: int) -> SetSelecti
 
 
 def lazy_greedy_maximize(f: SetFunction, ground: Sequence[str], k: int) -> SetSelection:
-    """Minoux's lazy greedy: same choices as ``greedy_maximize`` for a submodular f, fewer
-    evaluations. Heap of (-bound, position); re-evaluate only the current top."""
-    order = {m: i for i, m in enumerate(ground)}
-    heap = [(-math.inf, order[m], m, -1) for m in ground]  # (-bound, tie, m, round evaluated)
-    heapq.heapify(heap)
+    """Minoux's lazy greedy (``LazyGreedy``'s steps on a fixed set function): the same choices
+    as ``greedy_maximize`` for a submodular f, fewer evaluations."""
+    lazy = LazyGreedy()
     chosen: list[str] = []
     values: list[float] = []
-    base, evals = 0.0, 0
-    for rnd in range(min(k, len(ground))):
-        while True:
-            neg, i, m, at = heapq.heappop(heap)
-            if at == rnd:
-                break
-            gain = f((*chosen, m)) - base
-            evals += 1
-            heapq.heappush(heap, (-gain, i, m, rnd))
-        chosen.append(m)
-        base += -neg
+    base = 0.0
+    for _ in range(min(k, len(ground))):
+        def gain(m: str, chosen=tuple(chosen), base=base) -> GainEstimate:
+            return GainEstimate(f((*chosen, m)) - base, 0.0)
+
+        c = lazy.step([m for m in ground if m not in chosen], gain)
+        chosen.append(c.modality)
+        base += c.gains[c.modality].value
         values.append(base)
-    return SetSelection(tuple(chosen), tuple(values), evals)
+    return SetSelection(tuple(chosen), tuple(values), lazy.n_evaluations)
 
 
 @dataclass(frozen=True)
