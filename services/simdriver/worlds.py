@@ -21,9 +21,6 @@ class Labelled:
         self.world, self.labels, self.split = world, labels, split
         self.names = names or {}  # reference group id -> category name
 
-    def name_of(self, group: int | None) -> str:
-        return "?" if group is None else self.names.get(group, f"group {group}")
-
     def object_ids(self) -> list[str]:
         return self.world.object_ids(self.split)
 
