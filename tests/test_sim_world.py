@@ -117,11 +117,3 @@ def test_dataset_world_answers_recorded_bags():
     with pytest.raises(WorldError, match="spin"):
         DatasetWorld(ds, durations={"spin": 1.0})
 
-
-def test_collect_with_a_partial_sizes_list_fails_before_simulating(tmp_path, capsys):
-    from services.cli.main import main
-
-    assert main(["sim", "collect", "--out", str(tmp_path / "d"), "--sizes", "v=10"]) == 2
-    err = capsys.readouterr().err
-    assert "saguri: error: sizes:" in err and "got 'v'" in err
-    assert "v, as, ah, h" in err and not (tmp_path / "d").exists()

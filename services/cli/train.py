@@ -46,6 +46,8 @@ def train(out: Path, world: WorldConfig, seed: int = 0, trials: int = 2, iters: 
     from shared.model.mhdp import MHDP
     from shared.model.seeds import derive_seed
 
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ValueError(f"trials must be an int >= 1, got {trials!r}")
     t0 = time.perf_counter()
     lw = make_world(world, "training")
     w = lw.world

@@ -1,0 +1,23 @@
+"""Bad command-line input: one line on stderr naming what is wrong, exit code 2, no output."""
+
+from __future__ import annotations
+
+import pytest
+
+from services.cli.main import main
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["sim", "collect", "--out", "{out}", "--sizes", "v=10"],
+     ["sizes:", "v, as, ah, h", "got 'v'"]),
+    (["train", "--out", "{out}", "--trials", "0"], ["trials must be an int >= 1, got 0"]),
+    (["train", "--out", "{out}", "--chains", "0"], ["n_chains: must be an integer >= 1, got 0"]),
+])
+def test_bad_input_is_one_error_line_and_exit_2(tmp_path, capsys, argv, words):
+    out = tmp_path / "out"
+    assert main([a.format(out=out) for a in argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("saguri: error: ")
+    for w in words:
+        assert w in err
+    assert not out.exists()
