@@ -25,7 +25,8 @@ Common random numbers. Features are drawn by inverse CDF from uniforms. For a gi
 slot i of a joint observation uses the float32 uniform matrix U_i (N_max, K) from the stream
 ``derive_seed(seed, "uniforms", i)`` (multiples of 2^-24: a bin's draw probability is its
 probability to within 6e-8; half the memory traffic and sort time of float64; the matrices and
-their per-particle sorts are kept in a small LRU cache, read-only); every single-modality gain
+their per-particle sorts are kept in a small LRU cache, read-only; sorted, they give the counts
+in O(N + V) per particle); every single-modality gain
 uses slot 0, so all candidate actions of one decision see the same uniforms (two modalities with
 identical feature distributions get identical estimates; near-ties are not decided by noise). In
 a joint set the modalities take slots 0, 1, ... in the order given, so they are conditionally
@@ -91,14 +92,10 @@ def _check_phi(name: str, phi, n_cat: int) -> np.ndarray:
     return phi
 
 
-@functools.lru_cache(maxsize=4)
 def _uniforms(seed: int, slot: int, k: int, n: int) -> np.ndarray:
-    """(n, K) float32 uniforms, feature-major: the first n' < n rows do not depend on n.
-    Read-only and cached: lazy greedy and set evaluations reuse the same seed's uniforms."""
+    """(n, K) float32 uniforms, feature-major: the first n' < n rows do not depend on n."""
     rng = np.random.default_rng(derive_seed(int(seed), "uniforms", slot))
-    u = rng.random((n, k), dtype=np.float32)
-    u.flags.writeable = False
-    return u
+    return rng.random((n, k), dtype=np.float32)
 
 
 def _cdf(p: np.ndarray) -> np.ndarray:
@@ -134,21 +131,21 @@ def _distinct(particles: np.ndarray):
     return uniq, own.astype(np.int64), np.log(mult).astype(np.float32)
 
 
-@functools.lru_cache(maxsize=4)
-def _sorted_prefix(seed: int, k: int, n_max: int, n: int) -> np.ndarray:
-    """(K, n): the first n slot-0 uniforms of each particle (of _uniforms(seed, 0, k, n_max)),
-    sorted; read-only and cached like them."""
-    s = np.ascontiguousarray(_uniforms(seed, 0, k, n_max)[:n].T)
+@functools.lru_cache(maxsize=8)
+def _sorted_uniforms(seed: int, slot: int, k: int, n: int) -> np.ndarray:
+    """(K, n): each particle's n uniforms of ``_uniforms(seed, slot, k, n)``, sorted (the
+    counts walk them in O(n + V), cheaper than binning them one by one even with the sort).
+    Read-only and cached: lazy greedy's one-candidate calls and a set search's calls with the
+    same seed reuse them."""
+    s = np.ascontiguousarray(_uniforms(seed, slot, k, n).T)
     s.sort(axis=1)
     s.flags.writeable = False
     return s
 
 
 def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
-                seed: int, u0: np.ndarray | None = None, distinct=None,
-                sorted0: np.ndarray | None = None) -> GainEstimate:
-    """Eq. (3) for the joint observation of `phis`. Slot 0 may come as uniforms u0 or as the
-    same uniforms sorted per particle (sorted0, shared by candidates: identical counts)."""
+                seed: int, distinct=None) -> GainEstimate:
+    """Eq. (3) for the joint observation of `phis` (modality i uses uniform slot i)."""
     k = particles.shape[0]
     uniq, own, log_mult = _distinct(particles) if distinct is None else distinct
     if len(uniq) == 1:
@@ -156,11 +153,7 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     counts, logps = [], []
     for slot, (phi, n) in enumerate(zip(phis, ns, strict=True)):
         p = _mixture(particles, phi)
-        if slot == 0 and sorted0 is not None:
-            counts.append(counts_sorted(_cdf(p), sorted0))
-        else:
-            u = u0 if slot == 0 and u0 is not None else _uniforms(seed, slot, k, n)
-            counts.append(_draw_counts(p, u, n))
+        counts.append(counts_sorted(_cdf(p), _sorted_uniforms(int(seed), slot, k, n)))
         logps.append(log_transposed(p if uniq is particles else _mixture(uniq, phi)))
     # log-likelihoods add over modalities: stack the codebooks of a joint observation
     c = counts[0] if len(counts) == 1 else np.hstack(counts)
@@ -211,12 +204,8 @@ def information_gains(belief_or_particles, params, candidates: Iterable[str],
     phis, ns = _arrays_for(particles, params, cands)
     if not cands:
         return {}
-    k, n_max = particles.shape[0], max(ns)
-    u0 = _uniforms(seed, 0, k, n_max)  # shared by all candidates
-    distinct = _distinct(particles)
-    # Candidates with the same N^m share the uniforms' per-particle sort (it pays from two on).
-    sorted_u = {n: _sorted_prefix(seed, k, n_max, n) for n in set(ns) if ns.count(n) > 1}
-    return {m: _joint_gain(particles, [phi], [n], seed, u0, distinct, sorted_u.get(n))
+    distinct = _distinct(particles)  # slot 0's sorted uniforms are shared too (cached)
+    return {m: _joint_gain(particles, [phi], [n], seed, distinct)
             for m, phi, n in zip(cands, phis, ns, strict=True)}
 
 
