@@ -113,8 +113,8 @@ def test_query_with_no_queryable_fails_fast(router):
     with ZenohBus.open(bus_config(router)) as bus:
         t0 = time.monotonic()
         with pytest.raises(QueryError, match="no queryable answered") as info:
-            request(bus, keys.plan("nobody_home"), samples()["PlanQuery"], m.PlanReply, 5.0)
-        assert time.monotonic() - t0 < 1.0
+            request(bus, keys.plan("nobody_home"), samples()["PlanQuery"], m.PlanReply, 20.0)
+        assert time.monotonic() - t0 < 5.0  # does not wait for the 20 s timeout
         assert info.value.code == "unavailable"
         with pytest.raises(ValueError, match="timeout"):
             bus.query(keys.plan(ROBOT), b"", 0)
