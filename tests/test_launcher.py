@@ -100,6 +100,27 @@ def test_shipped_specs_parse():
     assert local.processes[0].service == "router"
 
 
+def test_shipped_configs_have_only_known_sections():
+    """A service ignores the tables of other services, so a misspelt table would be ignored
+    by all of them: every table must belong to some service's configuration."""
+    import dataclasses
+
+    from services.recorder.service import RecorderConfig
+    from services.viewer.service import ViewerConfig
+    from shared.agentconfig import AgentConfig
+    from shared.config import load_config, read_toml
+
+    classes = (AgentConfig, RecorderConfig, ViewerConfig)
+    known = {f.name for c in classes for f in dataclasses.fields(c)}
+    paths = sorted((REPO / "deploy" / "config").glob("*.toml"))
+    assert paths
+    for path in paths:
+        unknown = set(read_toml(path)) - known
+        assert not unknown, f"{path.name}: unknown table(s) {sorted(unknown)}"
+        for c in classes:
+            load_config(c, path)  # the keys and types of the sections c reads
+
+
 @pytest.mark.integration
 def test_launch_ready_prefix_restart_and_clean_stop(tmp_path, start_process):
     ep = f"tcp/127.0.0.1:{free_port()}"
