@@ -112,6 +112,10 @@ def test_bad_arguments(tmp_path, exp1_dir):
 
     with pytest.raises(ExperimentError, match="initial"):
         run_exp1(exp1_dir, Exp1Config(initial="x"), progress=False)
+    with pytest.raises(ExperimentError, match="n_features: 'vv' is not a modality"):
+        run_exp1(exp1_dir, Exp1Config(n_features={"vv": 10}), progress=False)
+    with pytest.raises(ExperimentError, match=r"n_features\.h: an int >= 1, got 0"):
+        run_exp1(exp1_dir, Exp1Config(n_features={"h": 0}), progress=False)
     with pytest.raises(ExperimentError, match="n_random_orders"):
         run_synthetic(SyntheticConfig(n_random_orders=0), progress=False)
     with pytest.raises(SystemExit):

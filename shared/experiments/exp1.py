@@ -54,6 +54,12 @@ class Exp1Config:
             v = getattr(self, name)
             if not isinstance(v, int) or v < (1 if name == "n_samples" else 0):
                 raise ExperimentError(f"{name}: bad value {v!r}")
+        for m, v in (self.n_features or {}).items():
+            if m not in modalities:
+                raise ExperimentError(f"n_features: {m!r} is not a modality of the data "
+                                      f"{list(modalities)}")
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ExperimentError(f"n_features.{m}: an int >= 1, got {v!r}")
 
 
 def aggregate(objects: list[ObjectResult]) -> dict:
@@ -102,7 +108,7 @@ def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) 
     t_fit = time.perf_counter() - t0
     params = model.params_
     if config.n_features is not None:
-        nf = [int(config.n_features.get(m, n)) for m, n in
+        nf = [config.n_features.get(m, n) for m, n in
               zip(params.modalities, params.n_features, strict=True)]
         params = replace(params, n_features=np.array(nf, dtype=np.int64), model_id="")
     objects = []
