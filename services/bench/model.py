@@ -38,6 +38,8 @@ def add_arguments(p) -> None:
     p.add_argument("--iters", type=int, default=50, help="Gibbs sweeps per timed run")
     p.add_argument("--data", default=None, help="experiment-1 data dir (default: the shared one)")
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
+    p.add_argument("--only", choices=["ig"], default=None,
+                   help="run only these measurements (ig: IG and greedy step)")
 
 
 def _median(fn, runs: int) -> float:
@@ -153,6 +155,11 @@ def _ig_numbers(runs):
 def run(args) -> int:
     from shared.data.dataset import default_data_dir, load_dataset
     runs, iters = max(int(args.runs), 5), max(int(args.iters), 2)
+    if getattr(args, "only", None) == "ig":
+        res = {"runs": runs}
+        res["ig_ms"], res["greedy_step_ms_20"] = _ig_numbers(runs)
+        print(json.dumps(res, indent=2))
+        return 0
     X = synthetic_corpus()
     docs = _docs(X)
     res: dict = {"runs": runs, "sweeps_per_run": iters, "threads": 1,
