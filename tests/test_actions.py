@@ -1,4 +1,5 @@
-"""Action helpers of the contract: action durations are announced or the paper's, never guessed."""
+"""Action helpers of the contract: initial actions and durations are announced or the
+paper's, never guessed."""
 
 from __future__ import annotations
 
@@ -20,3 +21,13 @@ def test_unknown_action_duration_is_none_or_an_error_naming_the_action():
         durations_by_modality(am, {}, required=True)
     assert e.value.field == "action_duration"
     assert durations_by_modality(am, {"m07": 0.25}) == {"v": 2.0, "m07": 0.25}
+
+
+def test_initial_modalities_name_an_unknown_action():
+    from shared.contract.actions import action_map, initial_modalities
+
+    am = action_map(("v", "h", "ah", "as"))
+    assert initial_modalities(am, ["look", "hit"]) == ("v", "ah")
+    with pytest.raises(ContractError, match="'sniff'") as e:
+        initial_modalities(am, ["look", "sniff"])
+    assert (e.value.field, e.value.code) == ("initial[1]", "unknown_name")

@@ -17,7 +17,7 @@ import numpy as np
 
 from services.cli.replay_world import Divergence, RecordedWorld
 from shared.agentconfig import planner_limits
-from shared.contract.actions import action_map, durations_by_modality
+from shared.contract.actions import action_map, durations_by_modality, initial_modalities
 from shared.model.episode import EpisodePlanner, recognize_step, remaining_step
 
 BELIEF_ATOL = 1e-12
@@ -58,7 +58,7 @@ class _Agent:
         self.ma = {mod: a for a, mod in self.am.items()}
         pc = cfg.planner
         self.seed = ep.start.seed
-        self.initial = [self.am[a] for a in ep.start.initial]
+        self.initial = list(initial_modalities(self.am, ep.start.initial))
         budget, stop_threshold, time_budget = planner_limits(pc)
         durations = durations_by_modality(self.am, ep.start.action_duration,
                                           pc.policy == "cost_aware" or time_budget is not None)

@@ -14,7 +14,7 @@ from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
-from shared.contract.actions import action_map
+from shared.contract.actions import action_map, initial_modalities
 from shared.contract.model_check import model_reply
 from shared.model.episode import recognize_step
 from shared.model.params import ModelParams
@@ -59,13 +59,8 @@ class InferenceService(Service):
             self.episodes.pop(e, None)
             return
         am = action_map(self.params.modalities, ev.action_modality)
-        for i, a in enumerate(ev.initial):
-            if a not in am:
-                raise ContractError(f"initial[{i}]", f"action {a!r} senses no modality of "
-                                    f"model {self.params.model_id} (known: {', '.join(am)})",
-                                    "unknown_name")
+        initial = initial_modalities(am, ev.initial)
         self.action_modality = am
-        initial = tuple(am[a] for a in ev.initial)
         bags = EpisodeBags(e, ev.seed, ev.object_id, initial)
         for old in [k for k in self.episodes if k < e]:
             del self.episodes[old]

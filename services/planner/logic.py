@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from shared.contract import ContractError
 from shared.contract import messages as m
-from shared.contract.actions import action_map, durations_by_modality
+from shared.contract.actions import action_map, durations_by_modality, initial_modalities
 from shared.model.episode import POLICIES, EpisodePlanner, recognize_step, remaining_step
 from shared.model.infogain import GainEstimate
 
@@ -57,7 +57,7 @@ class LiveEpisode:
         self.action_modality = action_map(params.modalities, event.action_modality)
         self.modality_action = {mod: a for a, mod in self.action_modality.items()}
         self.seed = event.seed
-        initial = [self.action_modality[a] for a in event.initial]
+        initial = initial_modalities(self.action_modality, event.initial)
         self.params = params
         self.planner = EpisodePlanner(
             params, initial, settings.policy, event.seed, settings.budget,

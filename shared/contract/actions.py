@@ -30,6 +30,17 @@ def action_map(modalities, given: dict[str, str] | None = None) -> dict[str, str
     return {mod: mod for mod in mods}
 
 
+def initial_modalities(action_modality: dict[str, str], initial) -> tuple[str, ...]:
+    """The modalities an episode's initial actions sense (ContractError naming initial[i] for
+    an action the map does not know)."""
+    for i, a in enumerate(initial):
+        if a not in action_modality:
+            raise ContractError(f"initial[{i}]", f"action {a!r} senses no modality of the "
+                                f"model (known actions: {', '.join(action_modality)})",
+                                "unknown_name")
+    return tuple(action_modality[a] for a in initial)
+
+
 def durations_by_modality(action_modality: dict[str, str],
                           action_duration: dict[str, float] | None,
                           required: bool = False) -> dict[str, float] | None:
