@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from services.cli.common import add_bus_arguments, config_from_args
+from shared.bus.args import add_bus_arguments, config_from_args
 
 
 def register(sub) -> None:

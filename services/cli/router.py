@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from services.cli.common import add_bus_arguments
+from shared.bus.args import add_bus_arguments
 
 
 def register(sub) -> None:
