@@ -21,3 +21,8 @@ def test_bad_input_is_one_error_line_and_exit_2(tmp_path, capsys, argv, words):
     for w in words:
         assert w in err
     assert not out.exists()
+
+
+def test_plan_refuses_a_bag_given_twice_before_connecting():
+    with pytest.raises(SystemExit, match="--bag v: given twice"):
+        main(["plan", "--bag", "v=1,2", "--bag", "v=3,4", "--connect", "tcp/127.0.0.1:9"])

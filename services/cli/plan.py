@@ -60,7 +60,11 @@ def _run(args) -> int:
 
     cfg = config_from_args(args)
     robot = args.robot or cfg.bus.robot
-    obs = dict(parse_bag(b) for b in args.bag)
+    obs = {}
+    for name, counts in map(parse_bag, args.bag):
+        if name in obs:
+            raise SystemExit(f"--bag {name}: given twice")
+        obs[name] = counts
     cands = args.candidates.split(",") if args.candidates else None
     q = m.PlanQuery(header=m.header(robot, "cli/plan", 0, args.step), observation=obs,
                     policy=args.policy, candidates=cands, seed=args.seed,
