@@ -26,3 +26,8 @@ def test_bad_input_is_one_error_line_and_exit_2(tmp_path, capsys, argv, words):
 def test_plan_refuses_a_bag_given_twice_before_connecting():
     with pytest.raises(SystemExit, match="--bag v: given twice"):
         main(["plan", "--bag", "v=1,2", "--bag", "v=3,4", "--connect", "tcp/127.0.0.1:9"])
+
+
+def test_sim_collect_refuses_a_size_given_twice(tmp_path):
+    with pytest.raises(SystemExit, match="--sizes: 'v' given twice"):
+        main(["sim", "collect", "--out", str(tmp_path), "--sizes", "v=25,as=25,ah=25,h=5,v=9"])

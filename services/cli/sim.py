@@ -35,6 +35,8 @@ def _sizes(text: str) -> dict[str, int]:
         name, _, value = part.partition("=")
         if not value.strip().isdigit() or int(value) < 1:
             raise SystemExit(f"--sizes: {part!r} is not modality=positive integer")
+        if name.strip() in out:
+            raise SystemExit(f"--sizes: {name.strip()!r} given twice")
         out[name.strip()] = int(value)
     return out
 
