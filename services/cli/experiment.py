@@ -8,6 +8,8 @@ import json
 import sys
 from pathlib import Path
 
+from services.cli.parsing import modality_ints
+
 SELECTED = ("selected: held-out cross-modal predictive likelihood, labels unused (MHDP fitted "
             "on training/, test/ observations as unlabeled held-out bags; "
             "shared.model.weights)")
@@ -63,16 +65,8 @@ def parse_weights(spec: str) -> tuple[str, dict | None, str | None]:
         return spec, None, None
     if spec.endswith(".json"):
         return "file", *_weights_file(Path(spec))
-    weights = {}
-    for item in spec.split(","):
-        name, sep, value = item.partition("=")
-        try:
-            weights[name.strip()] = int(value)
-        except ValueError:
-            sep = ""
-        if not sep or not name.strip() or weights[name.strip()] < 1:
-            raise SystemExit(f"--weights: expected select, auto, FILE.json or m=N,... with "
-                             f"integers N >= 1, got {item!r} in {spec!r}")
+    weights = modality_ints(spec, "--weights", "select, auto, FILE.json or m=N,... with "
+                            "integers N >= 1")
     return "given", weights, f"given on the command line: {spec}"
 
 

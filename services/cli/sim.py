@@ -7,6 +7,8 @@ import json
 import sys
 from pathlib import Path
 
+from services.cli.parsing import modality_ints
+
 
 def register(sub) -> None:
     parser = sub.add_parser("sim", help="simulated world: collect a dataset, analyse it")
@@ -29,21 +31,10 @@ def register(sub) -> None:
     a.set_defaults(func=_analyse)
 
 
-def _sizes(text: str) -> dict[str, int]:
-    out = {}
-    for part in text.split(","):
-        name, _, value = part.partition("=")
-        if not value.strip().isdigit() or int(value) < 1:
-            raise SystemExit(f"--sizes: {part!r} is not modality=positive integer")
-        if name.strip() in out:
-            raise SystemExit(f"--sizes: {name.strip()!r} given twice")
-        out[name.strip()] = int(value)
-    return out
-
-
 def _collect(args) -> int:
     from sim.collect import collect
-    meta = collect(args.out, trials=args.trials, seed=args.seed, sizes=_sizes(args.sizes))
+    sizes = modality_ints(args.sizes, "--sizes")
+    meta = collect(args.out, trials=args.trials, seed=args.seed, sizes=sizes)
     print(json.dumps(meta, indent=2))
     return 0
 
