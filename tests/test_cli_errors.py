@@ -28,6 +28,12 @@ def test_plan_refuses_a_bag_given_twice_before_connecting():
         main(["plan", "--bag", "v=1,2", "--bag", "v=3,4", "--connect", "tcp/127.0.0.1:9"])
 
 
-def test_sim_collect_refuses_a_size_given_twice(tmp_path):
-    with pytest.raises(SystemExit, match="--sizes: 'v' given twice"):
-        main(["sim", "collect", "--out", str(tmp_path), "--sizes", "v=25,as=25,ah=25,h=5,v=9"])
+@pytest.mark.parametrize("argv, words", [
+    (["sim", "collect", "--sizes", "v=25,as=25,ah=25,h=5,v=9"], "--sizes: 'v' given twice"),
+    (["sim", "collect", "--sizes", "v=25,as=0"], "--sizes: expected MODALITY=N"),
+    (["experiment", "exp1", "--data", "{out}", "--weights", "v=3,v=4"],
+     "--weights: 'v' given twice"),
+])
+def test_modality_int_lists_refuse_repeats_and_bad_items(tmp_path, argv, words):
+    with pytest.raises(SystemExit, match=words):
+        main([a.format(out=tmp_path) for a in argv] + ["--out", str(tmp_path / "o")])
