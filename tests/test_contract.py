@@ -71,6 +71,9 @@ def test_rejects_wrong_types():
     d = _wire("EpisodeEvent")
     d["event"] = "restart"
     _reject(d, m.EpisodeEvent, "event", "restart")
+    d = _wire("EpisodeEvent")
+    d["action_duration"]["look"] = 0.0
+    _reject(d, m.EpisodeEvent, "action_duration.look", "must be > 0 seconds")
 
 
 def test_rejects_nan_and_unnormalised_probabilities():

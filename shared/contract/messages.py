@@ -95,7 +95,8 @@ class EpisodeEvent(Message, tag="episode_event"):
         v.name("object_id", self.object_id)
         v.name("world", self.world)
         for a, d in self.action_duration.items():
-            v.number(f"action_duration.{a}", d, minimum=0.0)
+            if v.number(f"action_duration.{a}", d) <= 0:  # a planner charges it as a cost
+                raise ContractError(f"action_duration.{a}", f"must be > 0 seconds, got {d}")
 
 
 class RawSensing(Message, tag="raw_sensing"):
