@@ -74,6 +74,12 @@ def test_rejects_wrong_types():
     d = _wire("EpisodeEvent")
     d["action_duration"]["look"] = 0.0
     _reject(d, m.EpisodeEvent, "action_duration.look", "must be > 0 seconds")
+    d = _wire("EpisodeEvent")
+    d["action_duration"]["sniff"] = 1.0
+    _reject(d, m.EpisodeEvent, "action_duration.sniff", "not an action", code="unknown_name")
+    d = _wire("EpisodeEvent")
+    d["initial"] = ["look", "sniff"]
+    _reject(d, m.EpisodeEvent, "initial[1]", "'sniff' is not an action", code="unknown_name")
 
 
 def test_rejects_nan_and_unnormalised_probabilities():

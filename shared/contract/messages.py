@@ -97,6 +97,15 @@ class EpisodeEvent(Message, tag="episode_event"):
         for a, d in self.action_duration.items():
             if v.number(f"action_duration.{a}", d) <= 0:  # a planner charges it as a cost
                 raise ContractError(f"action_duration.{a}", f"must be > 0 seconds, got {d}")
+        if self.action_modality:  # the world announced its actions: the rest must use them
+            for a in self.action_duration:
+                if a not in self.action_modality:
+                    raise ContractError(f"action_duration.{a}", "not an action of "
+                                        "action_modality", "unknown_name")
+            for i, a in enumerate(self.initial):
+                if a not in self.action_modality:
+                    raise ContractError(f"initial[{i}]", f"{a!r} is not an action of "
+                                        "action_modality", "unknown_name")
 
 
 class RawSensing(Message, tag="raw_sensing"):
