@@ -31,3 +31,22 @@ def test_initial_modalities_name_an_unknown_action():
     with pytest.raises(ContractError, match="'sniff'") as e:
         initial_modalities(am, ["look", "sniff"])
     assert (e.value.field, e.value.code) == ("initial[1]", "unknown_name")
+
+
+def test_cost_aware_plan_query_without_known_durations_names_the_problem():
+    import numpy as np
+
+    from services.planner.logic import Settings, answer
+    from shared.contract import messages as m
+    from shared.contract.actions import action_map
+    from shared.model.params import ModelParams
+
+    p = ModelParams(modalities=("m1", "m2"), phi=(np.full((3, 4), 0.25), np.full((3, 2), 0.5)),
+                    beta=np.array([0.45, 0.45, 0.1]), lam=2.0, weights=np.array([8.0, 4.0]),
+                    n_features=np.array([8, 4]))
+    am = action_map(p.modalities)
+    q = m.PlanQuery(header=m.header("r1", "t/q"), observation={"m1": np.ones(4, np.int64)},
+                    policy="cost_aware", n_samples=4)
+    with pytest.raises(ContractError, match="cost_aware needs every action's duration") as e:
+        answer(p, q, Settings(), am, durations_by_modality(am, None))
+    assert (e.value.field, e.value.code) == ("policy", "missing")
