@@ -72,6 +72,46 @@ def test_inference_waits_for_start_and_ignores_duplicates(model_dir, exp1_dir):
     assert b.model_id == s.model_id
 
 
+def test_inference_recognises_features_overtaken_by_later_episode_events(model_dir, exp1_dir):
+    """On a replayed or congested bus the end of episode 1 and the start of episode 2 can
+    arrive before episode 1's last features: those still give episode 1's belief."""
+    from services.inference.service import KEEP_EPISODES
+
+    bus = MemoryBus()
+    s = _service(InferenceService, agent_sets(model_dir, exp1_dir), bus)
+    am = {"look": "v", "grasp": "h"}
+
+    def event(episode, what):
+        return m.EpisodeEvent(header=m.header(ROBOT, "test/t", episode, 0), event=what,
+                              object_id="o", seed=episode, world="w", action_modality=am,
+                              initial=["look"])
+
+    def features(episode, step, modality, counts):
+        return m.Features(header=m.header(ROBOT, "test/t", episode, step), object_id="o",
+                          action={"v": "look", "h": "grasp"}[modality], modality=modality,
+                          counts=np.array(counts, np.int64))
+
+    look = [0] * 25
+    look[4] = 50
+    for msg, key in ((event(1, "start"), keys.episode(ROBOT)),
+                     (features(1, 0, "v", look), keys.features(ROBOT, "v")),
+                     (event(1, "end"), keys.episode(ROBOT)),
+                     (event(2, "start"), keys.episode(ROBOT)),
+                     (features(1, 1, "h", [100, 0, 0, 0, 0]), keys.features(ROBOT, "h"))):
+        bus.publish(key, encode(msg))
+    _drain(s)
+    got = [(b.header.episode, b.header.step, b.belief.observed)
+           for b in _sent(bus, "belief", m.BeliefMsg)]
+    assert got == [(1, 0, ["v"]), (1, 1, ["v", "h"])]
+    # Beyond the kept window a late bag is counted and logged, not silently lost.
+    for e in range(3, 3 + KEEP_EPISODES):
+        bus.publish(keys.episode(ROBOT), encode(event(e, "start")))
+    bus.publish(keys.features(ROBOT, "h"), encode(features(1, 2, "h", [100, 0, 0, 0, 0])))
+    _drain(s)
+    assert s.counters["stale_features"] == 1
+    assert len(_sent(bus, "belief", m.BeliefMsg)) == 2
+
+
 @pytest.fixture
 def driver(model_dir, exp1_dir):
     bus = MemoryBus()

@@ -33,6 +33,8 @@ def register(sub) -> None:
     p.add_argument("run", help="run file (runs/<run-id>.mcap); later parts are read too")
     p.add_argument("--mode", choices=MODES, help="what to do with the run")
     p.add_argument("--to-rrd", metavar="OUT.rrd", help="write a rerun recording of the run")
+    p.add_argument("--wait", type=float, default=2.0,
+                   help="bus mode: seconds to wait for subscribers of the run's keys (2)")
     p.add_argument("--speed", type=float, default=1.0,
                    help="bus mode: pace factor of the recorded timing (0: as fast as possible)")
     p.add_argument("--keys", action="append", default=[], metavar="KEYEXPR",
@@ -59,16 +61,13 @@ def publish_run(bus, records, speed: float = 1.0, progress: bool = True) -> dict
     """Publish each record's original bytes on its key, paced by its receive time."""
     from tqdm import tqdm
 
-    from shared.contract import keys as k
 
     if speed < 0:
         raise ValueError("speed must be >= 0")
     sent = skipped = 0
     t0_rec = t0 = None
     for r in tqdm(records, desc="replay", unit="msg", disable=not progress, file=sys.stderr):
-        try:
-            k.parse(r.key)
-        except k.KeyExprError:
+        if not _on_contract(r.key):
             skipped += 1  # off-contract keys have no QoS to publish with
             continue
         if t0_rec is None:
@@ -83,6 +82,16 @@ def publish_run(bus, records, speed: float = 1.0, progress: bool = True) -> dict
             "seconds": 0.0 if t0 is None else time.monotonic() - t0}
 
 
+def _on_contract(key: str) -> bool:
+    from shared.contract import keys as k
+
+    try:
+        k.parse(key)
+    except k.KeyExprError:
+        return False
+    return True
+
+
 def _bus_mode(args, reader) -> int:
     from shared.bus.zbus import ZenohBus
     from shared.config import ServiceConfig, load_config
@@ -93,8 +102,11 @@ def _bus_mode(args, reader) -> int:
     if args.connect:
         cfg.bus.connect = list(args.connect)
     cfg.bus.cfg += list(args.cfg)
+    run_keys = {r.key for r in reader.records(args.keys or None) if _on_contract(r.key)}
     with ZenohBus.open(cfg.bus) as bus:
-        time.sleep(0.5)  # let the router propagate this session's interest
+        unmatched = bus.wait_matching(sorted(run_keys), args.wait)
+        if unmatched:
+            _say(f"replay: no subscriber after {args.wait} s for: {', '.join(sorted(unmatched))}")
         out = publish_run(bus, reader.records(args.keys or None), args.speed)
     _say(f"replay: published {out['sent']} messages in {out['seconds']:.2f} s"
          + (f" ({out['skipped']} off-contract skipped)" if out["skipped"] else ""))

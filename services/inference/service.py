@@ -20,6 +20,7 @@ from shared.model.episode import recognize_step
 from shared.model.params import ModelParams
 
 log = logging.getLogger("saguri.inference")
+KEEP_EPISODES = 4  # recent episodes whose late features are still recognised
 MAX_SAMPLES = 100_000
 
 
@@ -56,15 +57,16 @@ class InferenceService(Service):
     def on_episode(self, ev: m.EpisodeEvent, key: str) -> None:
         e = ev.header.episode
         if ev.event == "end":
-            self.episodes.pop(e, None)
-            return
+            return  # its bags stay (see KEEP_EPISODES): late features still count
         am = action_map(self.params.modalities, ev.action_modality)
         initial = initial_modalities(am, ev.initial)
         self.action_modality = am
         bags = EpisodeBags(e, ev.seed, ev.object_id, initial)
-        for old in [k for k in self.episodes if k < e]:
-            del self.episodes[old]
         self.episodes[e] = bags
+        # A few recent episodes stay: on a replayed or congested bus the next episode's start
+        # can overtake this episode's last features, which must still be recognised.
+        for old in sorted(self.episodes)[:-KEEP_EPISODES]:
+            del self.episodes[old]
         if not initial:
             self._recognise(bags, [0])
         for f in self.pending.pop(e, []):
@@ -78,6 +80,10 @@ class InferenceService(Service):
         if bags is None:
             if not self.episodes or e > max(self.episodes):
                 self.pending.setdefault(e, []).append(f)  # its start event is on its way
+            else:
+                self.counters["stale_features"] += 1
+                log.warning("features of episode %d step %d came after %d later episodes "
+                            "started; ignored", e, f.header.step, KEEP_EPISODES)
             return
         self._recognise(bags, bags.add(f.header.step, f.modality, f.counts))
 

@@ -55,7 +55,7 @@ class ZenohBus:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def publish(self, key: str, payload: bytes) -> None:
+    def _publisher(self, key: str) -> zenoh.Publisher:
         pub = self._publishers.get(key)
         if pub is None:
             with self._lock:
@@ -63,7 +63,23 @@ class ZenohBus:
                 if pub is None:
                     pub = self._publishers[key] = self.session.declare_publisher(
                         key, **put_options(key))
-        pub.put(payload)
+        return pub
+
+    def publish(self, key: str, payload: bytes) -> None:
+        self._publisher(key).put(payload)
+
+    def wait_matching(self, keys, timeout: float) -> set[str]:
+        """Declare publishers on ``keys`` and wait (at most ``timeout`` s) until each has a
+        matching subscriber. A new session learns the subscribers from the router
+        asynchronously, and a publisher drops what no known subscriber matches, so a session
+        that publishes right after opening must wait. Returns the keys still unmatched."""
+        pubs = {key: self._publisher(key) for key in keys}
+        deadline = time.monotonic() + timeout
+        while True:
+            waiting = {k for k, p in pubs.items() if not p.matching_status.matching}
+            if not waiting or time.monotonic() >= deadline:
+                return waiting
+            time.sleep(0.01)
 
     def subscribe(self, key_expr: str, callback: Callable[[str, bytes], None]):
         def on_sample(sample: zenoh.Sample) -> None:
