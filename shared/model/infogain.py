@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -233,7 +233,3 @@ def remaining_divergence(belief, params, seed: int,
     rest = [m for m in params.modalities if m not in obs]
     return set_information_gain(belief, params, rest, seed)
 
-
-def gains_table(gains: Mapping[str, GainEstimate]) -> dict[str, tuple[float, float]]:
-    """Plain {modality: (value, stderr)} for serialisation."""
-    return {m: (g.value, g.stderr) for m, g in gains.items()}
