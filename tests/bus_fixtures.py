@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -18,16 +17,15 @@ from pathlib import Path
 
 import pytest
 
+from shared.bus.zconfig import free_loopback_port
 from shared.config import BusConfig
 
 REPO = Path(__file__).resolve().parents[1]
 ROBOT = "test_bot"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+
+free_port = free_loopback_port
 
 
 def bus_config(endpoint: str, robot: str = ROBOT, **kw) -> BusConfig:

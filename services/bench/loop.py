@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import queue
-import socket
 import statistics
 import tempfile
 import threading
@@ -21,6 +20,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from shared.bus.zconfig import free_loopback_port
 
 HELP = "live-loop decision latency, remote-query overhead, decisions/s with 1 and 2 planners"
 ROBOT = "bench_bot"
@@ -35,11 +36,6 @@ def add_arguments(p) -> None:
     p.add_argument("--samples", type=int, default=1000, help="posterior samples K")
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
 
-
-def _port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _spec(path: Path, endpoint: str, sets: list[str], names: list[str], router: bool) -> Path:
@@ -171,7 +167,7 @@ def run(args) -> int:
     from shared.data.dataset import default_data_dir, load_dataset
 
     world = DatasetWorld(load_dataset(default_data_dir()), "test")
-    endpoint = f"tcp/127.0.0.1:{_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     sets = [f"model.dir={model}", f"inference.n_samples={args.samples}",
             f"planner.n_samples={args.samples}"]
     first = Launcher(load_spec(_spec(tmp / "a.toml", endpoint, sets, ["inference", "planner"],

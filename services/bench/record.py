@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import statistics
 import subprocess
 import sys
@@ -14,6 +13,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from shared.bus.zconfig import free_loopback_port
 
 HELP = "recorder msgs/s and MB/s on loopback, replay rate, recording overhead on decisions"
 ROBOT = "bench_rec"
@@ -30,11 +31,6 @@ def add_arguments(p) -> None:
     p.add_argument("--skip-loop", action="store_true", help="only throughput and replay")
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class _Procs:
@@ -192,7 +188,7 @@ def run(args) -> int:
     with tempfile.TemporaryDirectory(prefix="saguri-bench-") as d:
         tmp = Path(d)
         procs = _Procs(tmp)
-        endpoint = f"tcp/127.0.0.1:{_free_port()}"
+        endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
         try:
             router = procs.start("router", "router", "--listen", endpoint, "--set",
                                  f"bus.robot={ROBOT}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 
 import zenoh
 
@@ -16,6 +17,13 @@ from shared.config import BusConfig, ConfigError
 from shared.contract import keys
 
 _CONGESTION = {"block": zenoh.CongestionControl.BLOCK, "drop": zenoh.CongestionControl.DROP}
+
+
+def free_loopback_port() -> int:
+    """A TCP port free on 127.0.0.1 now (for test and benchmark routers)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def instance_name(bus: BusConfig) -> str:
