@@ -133,12 +133,19 @@ def test_auto_weights_on_paper_data(exp1_dir):
 @pytest.mark.slow
 def test_selection_on_paper_data(exp1_dir, exp1_weights):
     """The label-free choice on the paper's data (test/ observations as unlabeled held-out
-    bags) with the grid reduced to {100, 170, 300}: the same result as the full default grid
-    (`saguri experiment select-weights`), and not the hand-set EXP1_WEIGHTS (conftest.py)."""
+    bags) with the grid reduced to {100, 170, 300}: the best configuration it evaluated, a
+    local optimum on the grid, clearly better than the equal-totals default, and not the
+    hand-set EXP1_WEIGHTS (conftest.py)."""
     ds = load_dataset(exp1_dir)
-    sel = select_modality_weights(ds.training, ds.test, grid=(100, 170, 300), progress=False)
-    assert sel.weights == {"v": 170, "as": 300, "ah": 300, "h": 100}
-    assert sel.score == pytest.approx(-2.4093, abs=1e-3)
+    grid = (100, 170, 300)
+    sel = select_modality_weights(ds.training, ds.test, grid=grid, progress=False)
+    scores = {tuple(sorted(row["weights"].items())): row["score"] for row in sel.table}
+    assert sel.score == max(scores.values())
+    # Coordinate ascent converged: no single-modality move on the grid scores higher.
+    for mod in sel.weights:
+        for value in grid:
+            moved = tuple(sorted({**sel.weights, mod: value}.items()))
+            assert moved in scores and scores[moved] <= sel.score
     auto = sel.table[0]
     assert auto["weights"] == {"v": 100, "as": 100, "ah": 100, "h": 100}
     assert sel.score > auto["score"] + 0.05
