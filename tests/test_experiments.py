@@ -46,6 +46,18 @@ def test_exp1_results_file(exp1):
     assert 0 < r["ig_eval_ms_median"] < 1000  # paper: one IG evaluation well under a second
     assert r["parameters"]["config"]["n_samples"] == 500 and r["seeds"]["base"] == 0
     assert r["claims"] == exp1_claims(r)
+    assert r["test_from"] == "data"
+    regrets = []
+    for o in r["per_object"]:
+        kl1 = o["kl_first_action"]
+        assert set(kl1) == set(o["predictive_p"]) == {"as", "ah", "h"}
+        assert all(1 / 1001 <= p <= 1 for p in o["predictive_p"].values())
+        regrets.append(kl1[o["orders"]["greedy"][0]] - min(kl1.values()))
+        # the hindsight-best order starts with the best single action
+        assert kl1[o["orders"]["best"][0]] <= min(kl1.values()) + 1e-12
+    assert r["first_action_regret"]["mean"] == pytest.approx(np.mean(regrets))
+    assert np.mean(regrets) == pytest.approx(steps["greedy"][1] - np.mean(
+        [min(o["kl_first_action"].values()) for o in r["per_object"]]))
     for name in r["figures"]:
         assert is_png(out / name)
     assert {"kl_after_one_action.png", "kl_per_step.png"} <= set(r["figures"])
@@ -66,6 +78,44 @@ def test_exp1_paper_claims(exp1):
     assert steps["greedy"][1] < steps["random_average"][1]
     # lazy greedy never needs more IG evaluations than greedy
     assert r["ig_evaluations"]["lazy_greedy"] <= r["ig_evaluations"]["greedy"]
+
+
+LABEL_FREE_WEIGHTS = {"v": 170, "as": 300, "ah": 300, "h": 100}  # the selection's (test_weights)
+
+
+@pytest.mark.slow
+def test_exp1_claims_hold_where_the_model_is_right(exp1_dir):
+    """With every test object's bags drawn from the trained model (given its real
+    observations), the paper's claims hold on the median over 5 seeds: what the method promises
+    when its model is right. On the real observations two of them fail (see README)."""
+    from shared.experiments.exp1 import Exp1Config, run_exp1
+
+    runs = [run_exp1(exp1_dir, Exp1Config(seed=s, mhdp={"modality_weights": LABEL_FREE_WEIGHTS},
+                                          test_from="model", predictive_draws=0),
+                     progress=False) for s in range(5)]
+    assert all(r["test_from"] == "model" for r in runs)
+    summary = summarize_seeds(runs, exp1_claims)
+    failed = [c for c in summary["claims"] if not c["passed"]]
+    assert not failed, failed
+    med = summary["median"]["kl_per_step"]
+    assert med["greedy"][1] < 0.5 * med["random_average"][1]
+
+
+def test_model_replicates_have_the_totals_recognition_sees(exp1_dir):
+    from shared.data.dataset import load_dataset
+    from shared.experiments.exp1 import Exp1Config, replicate_test
+    from shared.model.mhdp import MHDP
+
+    ds = load_dataset(exp1_dir)
+    params = MHDP(modality_weights=LABEL_FREE_WEIGHTS, random_state=0, n_chains=1,
+                  n_iter=30, n_burnin=10).fit(ds.training).params_
+    cfg = Exp1Config(n_samples=50, recognition_burnin=5)
+    rep = replicate_test(params, ds.test, cfg)
+    for m, w in LABEL_FREE_WEIGHTS.items():
+        assert rep[m].shape == ds.test[m].shape and np.all(rep[m].sum(axis=1) == w)
+        assert not np.array_equal(rep[m], ds.test[m])
+    again = replicate_test(params, ds.test, cfg)
+    assert all(np.array_equal(rep[m], again[m]) for m in rep)  # seeded
 
 
 def test_claims_on_a_constructed_result():
@@ -118,6 +168,10 @@ def test_bad_arguments(tmp_path, exp1_dir):
         run_exp1(exp1_dir, Exp1Config(initial="x"), progress=False)
     with pytest.raises(ExperimentError, match="n_features: 'vv' is not a modality"):
         run_exp1(exp1_dir, Exp1Config(n_features={"vv": 10}), progress=False)
+    with pytest.raises(ExperimentError, match="test_from: one of"):
+        run_exp1(exp1_dir, Exp1Config(test_from="test"), progress=False)
+    with pytest.raises(ExperimentError, match="predictive_draws"):
+        run_exp1(exp1_dir, Exp1Config(predictive_draws=-1), progress=False)
     with pytest.raises(ExperimentError, match=r"n_features\.h: an int >= 1, got 0"):
         run_exp1(exp1_dir, Exp1Config(n_features={"h": 0}), progress=False)
     with pytest.raises(ExperimentError, match="n_random_orders"):

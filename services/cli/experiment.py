@@ -99,7 +99,7 @@ def run_exp1(args) -> int:
     def one(seed, target):
         cfg = Exp1Config(seed=seed, initial=args.initial, n_samples=args.samples, mhdp=mhdp,
                          weights_source=source, recognition_chains=args.chains,
-                         recognition_burnin=args.burnin)
+                         recognition_burnin=args.burnin, test_from=args.test_from)
         results = run(args.data, cfg, progress=not args.quiet)
         if selection is not None:
             results["weight_selection"] = selection
@@ -148,6 +148,10 @@ def register(sub) -> None:
                    "pooled into the K samples (1)")
     p.add_argument("--burnin", type=int, default=50,
                    help="recognition burn-in sweeps per chain (50)")
+    p.add_argument("--test-from", choices=("data", "model"), default="data",
+                   help="test observations: data (test/, default) or model (each test object's "
+                   "bags drawn from the trained model given its real observations: the check "
+                   "where the model is right by construction)")
     p.add_argument("--weights", default="select",
                    help="modality weights: select (default; label-free held-out cross-modal "
                    "likelihood, written to OUT/weights.json), auto (MHDP default), FILE.json, "

@@ -23,7 +23,8 @@ import numpy as np
 from shared.model.episode import run_episode
 from shared.model.infogain import information_gains
 from shared.model.metrics import kl_divergence
-from shared.model.recognition import recognize
+from shared.model.predictive import predictive_pvalue
+from shared.model.recognition import observation_counts, recognize
 from shared.model.seeds import derive_seed
 from shared.model.selection import order_baselines
 
@@ -94,6 +95,9 @@ class ObjectResult:
     hindsight: str = "exhaustive"
     n_recognitions: int = 0
     gain_increases: tuple[int, int] = (0, 0)  # greedy: (gains above the last step's, compared)
+    # KL(final || initial + m) per candidate m; exhaustive mode only (all sets recognised there)
+    kl_first_action: dict[str, float] = field(default_factory=dict)
+    predictive_p: dict[str, float] = field(default_factory=dict)  # of bag m at the initial belief
 
 
 def gain_increases(trace) -> tuple[int, int]:
@@ -131,16 +135,27 @@ def _timed_gains(belief, params, candidates, seed) -> tuple[dict[str, float], li
     return out, ms
 
 
+def predictive_checks(params, belief, bags: Mapping[str, np.ndarray], candidates, seed: int,
+                      label: int | str, n_draws: int) -> dict[str, float]:
+    """Posterior predictive p-value of each candidate's real bag at `belief` (how expected the
+    observation was; shared.model.predictive). Empty bags are left out."""
+    counts, _ = observation_counts(params, {m: bags[m] for m in candidates})
+    return {m: predictive_pvalue(belief, params, m, counts[m], n_draws,
+                                 derive_seed(seed, "predictive", label, m))
+            for m in candidates if m in counts}
+
+
 def evaluate_object(params, bags: Mapping[str, np.ndarray], initial: Sequence[str], seed: int,
                     label: int | str, n_samples: int = 1000, n_burnin: int = 50,
                     n_random_orders: int = 0, hindsight: bool = True,
-                    n_chains: int = 1) -> ObjectResult:
+                    n_chains: int = 1, predictive_draws: int = 0) -> ObjectResult:
     """Run greedy and lazy greedy from `initial`, and the hindsight/random baselines.
 
     With at most 7 remaining actions all orders are enumerated (the paper's best, worst and
     average); otherwise best/worst are greedy-in-hindsight orders on the true KL to the final
     state (`hindsight`, documented approximation) and the random average is over
-    `n_random_orders` uniformly drawn orders.
+    `n_random_orders` uniformly drawn orders. `predictive_draws` > 0 adds the posterior
+    predictive p-value of every candidate's bag at the initial belief (`predictive_checks`).
     """
     initial = tuple(initial)
     rec = SubsetRecognizer(params, bags, seed, n_samples, n_burnin, label, n_chains)
@@ -181,6 +196,9 @@ def evaluate_object(params, bags: Mapping[str, np.ndarray], initial: Sequence[st
                 orders[name] = _hindsight_greedy(rec, initial, remaining, sign)
                 kl_steps[name] = rec.kl_path(initial, orders[name])
             mode = "hindsight_greedy"
+    first = {m: rec.kl([*initial, m]) for m in remaining} if mode == "exhaustive" else {}
+    checks = (predictive_checks(params, start, bags, remaining, seed, label, predictive_draws)
+              if predictive_draws else {})
     posteriors = {name: np.stack([rec.belief([*initial, *o[:s]]).posterior
                                   for s in range(len(o) + 1)])
                   for name, o in orders.items() if name in ("greedy", "random_0")}
@@ -189,5 +207,6 @@ def evaluate_object(params, bags: Mapping[str, np.ndarray], initial: Sequence[st
         kl_one_action=one, kl_per_step=kl_steps, orders=orders,
         ig_evaluations={p: t.n_ig_evaluations for p, t in traces.items()}, ig_eval_ms=ms,
         posteriors=posteriors, hindsight=mode, n_recognitions=len(rec.cache),
-        gain_increases=gain_increases(traces["greedy"]))
+        gain_increases=gain_increases(traces["greedy"]),
+        kl_first_action=first, predictive_p=checks)
 

@@ -7,6 +7,11 @@ modality (vision in the paper), and compare
   - KL to the final state per step for greedy, lazy greedy and the hindsight best, worst and
     random-order average over all orders of the remaining actions (paper Fig. 3 right).
 The final state is the posterior with every modality of the test object observed.
+
+With `test_from="model"` the test bags are replaced by draws from the trained model
+(`replicate_test`): the same experiment where the model is right by construction. Per object,
+`first_action_regret` and the posterior predictive p-values of the real bags show where the
+real observations depart from what the model expects.
 """
 
 from __future__ import annotations
@@ -21,11 +26,14 @@ from shared.data.dataset import load_dataset
 from shared.experiments.evaluation import ObjectResult, evaluate_object
 from shared.model.metrics import adjusted_rand_index
 from shared.model.mhdp import MHDP
+from shared.model.predictive import draw_observation
+from shared.model.recognition import observation_counts, recognize
 from shared.model.seeds import derive_seed
 from shared.model.weights import WeightSelection, select_modality_weights, split_bags
 
 KL_ONE_KEYS = ("v_only", "ig_min", "ig_mid", "ig_max")
 STEP_KEYS = ("greedy", "lazy_greedy", "random_average", "best", "worst")
+TEST_SOURCES = ("data", "model")
 
 
 class ExperimentError(ValueError):
@@ -42,6 +50,8 @@ class Exp1Config:
     mhdp: dict = field(default_factory=dict)  # overrides of MHDP's defaults
     n_features: dict | None = None  # IG observation size N^m per modality (default: the model's)
     weights_source: str | None = None  # how mhdp["modality_weights"] was chosen (for results)
+    test_from: str = "data"         # "model": test bags replaced by draws from the trained model
+    predictive_draws: int = 1000    # replicates per posterior predictive p-value (0: none)
 
     def validate(self, modalities) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -51,9 +61,13 @@ class Exp1Config:
                                   f"{list(modalities)}")
         if len(modalities) < 2:
             raise ExperimentError("need at least two modalities")
-        for name in ("n_samples", "recognition_burnin", "recognition_chains"):
+        if self.test_from not in TEST_SOURCES:
+            raise ExperimentError(f"test_from: one of {TEST_SOURCES}, got {self.test_from!r}")
+        for name in ("n_samples", "recognition_burnin", "recognition_chains",
+                     "predictive_draws"):
             v = getattr(self, name)
-            if not isinstance(v, int) or v < (0 if name == "recognition_burnin" else 1):
+            low = 0 if name in ("recognition_burnin", "predictive_draws") else 1
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ExperimentError(f"{name}: bad value {v!r}")
         for m, v in (self.n_features or {}).items():
             if m not in modalities:
@@ -91,11 +105,49 @@ def per_object_table(objects: list[ObjectResult], modalities) -> list[dict]:
     rows = []
     for j, o in enumerate(objects):
         rows.append({"object": j + 1, "gains": o.gains,
+                     "kl_first_action": o.kl_first_action, "predictive_p": o.predictive_p,
                      "orders": {k: list(v) for k, v in o.orders.items()},
                      "final_map": int(np.argmax(o.final_posterior)),
                      "final_posterior": np.round(o.final_posterior, 6).tolist(),
                      "ig_evaluations": o.ig_evaluations})
     return rows
+
+
+def first_action_regret(objects: list[ObjectResult]) -> dict:
+    """Where greedy's first choice loses to the best single action in hindsight: per object,
+    KL(final || initial + greedy's m) - min_m KL(final || initial + m), and the predictive
+    p-value of the bag greedy chose (small: the observation surprised the model)."""
+    rows = []
+    for j, o in enumerate(objects):
+        if not o.kl_first_action:
+            continue
+        g = o.orders["greedy"][0]
+        best = min(o.kl_first_action, key=o.kl_first_action.get)
+        rows.append({"object": j + 1, "greedy": g, "best": best,
+                     "regret": o.kl_first_action[g] - o.kl_first_action[best],
+                     "greedy_p": o.predictive_p.get(g)})
+    regrets = [r["regret"] for r in rows]
+    return {"mean": float(np.mean(regrets)) if rows else None,
+            "objects": sorted(rows, key=lambda r: -r["regret"])}
+
+
+def replicate_test(params, test: dict[str, np.ndarray], config: Exp1Config) -> dict:
+    """Test bags drawn from the trained model (shared.model.predictive.draw_observation): for
+    test object j, one particle of its recognition with every real modality observed, and bags
+    of the totals recognition sees. The model is then right by construction, which separates
+    what the method does from how well the model fits the real observations."""
+    n_obj = next(iter(test.values())).shape[0]
+    out = {m: np.zeros_like(test[m]) for m in test}
+    for j in range(n_obj):
+        counts, _ = observation_counts(params, {m: test[m][j] for m in test})
+        full = recognize(params, {m: test[m][j] for m in test}, n_samples=config.n_samples,
+                         seed=derive_seed(config.seed, "replicate", j),
+                         n_burnin=config.recognition_burnin, n_chains=config.recognition_chains)
+        rng = np.random.default_rng(derive_seed(config.seed, "replicate-draw", j))
+        bags = draw_observation(full, params, {m: int(c.sum()) for m, c in counts.items()}, rng)
+        for m, bag in bags.items():
+            out[m][j] = bag
+    return out
 
 
 def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) -> dict:
@@ -114,14 +166,16 @@ def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) 
         nf = [config.n_features.get(m, n) for m, n in
               zip(params.modalities, params.n_features, strict=True)]
         params = replace(params, n_features=np.array(nf, dtype=np.int64), model_id="")
+    test = ds.test if config.test_from == "data" else replicate_test(params, ds.test, config)
     objects = []
     bar = tqdm(range(ds.n_objects), desc="exp1 objects", disable=not progress, leave=False)
     for j in bar:
-        bags = {m: ds.test[m][j] for m in ds.modalities}
+        bags = {m: test[m][j] for m in ds.modalities}
         objects.append(evaluate_object(params, bags, [config.initial], config.seed, j,
                                        n_samples=config.n_samples,
                                        n_burnin=config.recognition_burnin,
-                                       n_chains=config.recognition_chains))
+                                       n_chains=config.recognition_chains,
+                                       predictive_draws=config.predictive_draws))
     final_map = np.array([np.argmax(o.final_posterior) for o in objects])
     results = {
         "experiment": "exp1",
@@ -129,6 +183,7 @@ def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) 
         "modalities": list(ds.modalities),
         "initial": [config.initial],
         "n_objects": ds.n_objects,
+        "test_from": config.test_from,
         "ari": (adjusted_rand_index(ds.labels, model.labels_) if ds.labels is not None
                 else None),
         "n_categories": int(model.n_categories_),
@@ -137,6 +192,7 @@ def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) 
         "test_map_all_modalities": final_map.tolist(),
         "test_accuracy_all_modalities": float(np.mean(final_map == model.labels_)),
         **aggregate(objects),
+        "first_action_regret": first_action_regret(objects),
         "per_object": per_object_table(objects, ds.modalities),
         "parameters": {
             "config": asdict(config), "mhdp": model.get_params(),

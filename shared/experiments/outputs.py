@@ -21,6 +21,8 @@ EXP1_NOTES = [
     "result depends only on the observed set (seeded by it), so all policies share posteriors.",
     "best / worst / average: over all orders of the remaining actions, in hindsight.",
     "KL per step index s = after s actions (s = 0: initial modality only).",
+    "test_from = model: every test object's bags are drawn from the trained model given its "
+    "real observations, so the model is right by construction (the method's own check).",
 ]
 SYNTHETIC_NOTES = [
     "Experiment 2: synthetic data from the MHDP generative process (shared.data.synthetic).",

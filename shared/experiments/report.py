@@ -130,6 +130,25 @@ def claims_table(claims: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def regret_table(regret: dict, n: int = 8) -> list[str]:
+    """Markdown lines: the objects where greedy's first action lost most to the best one."""
+    rows = [o for o in regret["objects"] if o["regret"] > 0][:n]
+    lines = ["## Greedy's first action against the best one in hindsight", "",
+             f"Mean regret {regret['mean']:.4f} (KL after greedy's first action minus the "
+             f"smallest KL any first action reaches). p: posterior predictive p-value of the "
+             f"bag greedy chose at the initial belief (small: the model did not expect it; near 1: "
+             f"more typical than the model's own draws, i.e. less noisy than independent "
+             f"features).", ""]
+    if not rows:
+        return lines + ["Greedy's first action was the best one for every object.", ""]
+    lines += ["| object | greedy | best | regret | p |", "|---|---|---|---|---|"]
+    for o in rows:
+        p = "" if o["greedy_p"] is None else f"{o['greedy_p']:.3g}"
+        lines.append(f"| {o['object']} | {o['greedy']} | {o['best']} | {o['regret']:.4f} | "
+                     f"{p} |")
+    return lines + [""]
+
+
 def write_report(path: str | os.PathLike, r: dict, title: str, notes: list[str],
                  figures: list[str]) -> Path:
     """A short markdown report: claims, curves, parameters, figures."""
@@ -142,10 +161,13 @@ def write_report(path: str | os.PathLike, r: dict, title: str, notes: list[str],
               "|---|" + "---|" * n]
     for k, v in r["kl_per_step"].items():
         lines.append(f"| {k} | " + " | ".join(f"{x:.4f}" for x in v) + " |")
-    lines += ["", "## Numbers", ""]
-    for key in ("ari", "n_categories", "test_accuracy_all_modalities", "ig_evaluations",
-                "lazy_saving", "greedy_equals_lazy", "gain_increases", "ig_eval_ms_median",
-                "kl_auc", "kl_after_one_action_mean", "model_id", "timing_s"):
+    lines.append("")
+    if r.get("first_action_regret", {}).get("objects"):
+        lines += regret_table(r["first_action_regret"])
+    lines += ["## Numbers", ""]
+    for key in ("test_from", "ari", "n_categories", "test_accuracy_all_modalities",
+                "ig_evaluations", "lazy_saving", "greedy_equals_lazy", "gain_increases",
+                "ig_eval_ms_median", "kl_auc", "kl_after_one_action_mean", "model_id", "timing_s"):
         if key in r:
             lines.append(f"- `{key}`: {_fmt(r[key])}")
     lines += ["", "## Parameters", "", "```json", json.dumps(_jsonable(r["parameters"]),

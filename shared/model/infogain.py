@@ -159,7 +159,8 @@ def _particles_of(belief_or_particles) -> np.ndarray:
     return check_stochastic("particles", parts)
 
 
-def _modality(params, m: str) -> tuple[np.ndarray, int]:
+def modality_arrays(params, m: str) -> tuple[np.ndarray, int]:
+    """(phi^m as float64 (C+1, V^m), N^m) of modality m; an unknown name is refused."""
     mods = tuple(params.modalities)
     if m not in mods:
         raise ValueError(f"unknown modality {m!r}; model has {mods}")
@@ -170,7 +171,7 @@ def _modality(params, m: str) -> tuple[np.ndarray, int]:
 def _arrays_for(particles, params, modalities: Iterable[str]):
     phis, ns = [], []
     for m in modalities:
-        phi, n = _modality(params, m)
+        phi, n = modality_arrays(params, m)
         phis.append(_check_phi(f"phi[{m!r}]", phi, particles.shape[1]))
         ns.append(check_n_features(f"n_features[{m!r}]", n))
     return phis, ns
