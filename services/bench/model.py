@@ -174,9 +174,7 @@ def run(args) -> int:
     from shared.data.dataset import default_data_dir, load_dataset
     runs, iters = max(int(args.runs), 5), max(int(args.iters), 2)
     if getattr(args, "only", None) == "ig":
-        res = {"runs": runs, **_ig_numbers(runs)}
-        print(json.dumps(res, indent=2))
-        return 0
+        return _report({"runs": runs, **_ig_numbers(runs)}, args.out)
     X = synthetic_corpus()
     docs = _docs(X)
     res: dict = {"runs": runs, "sweeps_per_run": iters, "threads": 1,
@@ -219,9 +217,14 @@ def run(args) -> int:
     except (OSError, ValueError) as exc:
         res["real_data"] = f"skipped: {exc}"
     res.update(_ig_numbers(runs))
+    return _report(res, args.out)
+
+
+def _report(res: dict, out: str | None) -> int:
+    """Print the numbers; also write them to `out` (JSON) when given."""
     text = json.dumps(res, indent=2)
     print(text)
-    if args.out:
-        with open(args.out, "w") as fh:
+    if out:
+        with open(out, "w") as fh:
             fh.write(text + "\n")
     return 0
