@@ -160,7 +160,7 @@ def test_synthetic_small(tmp_path):
         assert is_png(out / name)
 
 
-def test_bad_arguments(tmp_path, exp1_dir):
+def test_bad_arguments(tmp_path, exp1_dir, capsys):
     from shared.experiments.exp1 import Exp1Config, ExperimentError, run_exp1
     from shared.experiments.synthetic import SyntheticConfig, run_synthetic
 
@@ -178,6 +178,10 @@ def test_bad_arguments(tmp_path, exp1_dir):
         run_synthetic(SyntheticConfig(n_random_orders=0), progress=False)
     with pytest.raises(SystemExit):
         main(["experiment", "exp1", "--out", str(tmp_path)])  # --data is required
+    with pytest.raises(SystemExit):
+        main(["experiment", "exp1", "--data", str(exp1_dir), "--out", str(tmp_path),
+              "--test-from", "test"])
+    assert "argument --test-from: invalid choice: 'test'" in capsys.readouterr().err
 
 
 def test_gain_increases_count_candidates_whose_gain_grew():
