@@ -56,6 +56,12 @@ def test_exp1_results_file(exp1):
         # the hindsight-best order starts with the best single action
         assert kl1[o["orders"]["best"][0]] <= min(kl1.values()) + 1e-12
     assert r["first_action_regret"]["mean"] == pytest.approx(np.mean(regrets))
+    fixed = r["first_action_regret"]["fixed_action_kl"]
+    for m in ("as", "ah", "h"):
+        assert fixed[m] == pytest.approx(np.mean([o["kl_first_action"][m]
+                                                  for o in r["per_object"]]))
+    # hindsight per object is at least as good as the best fixed first action
+    assert steps["best"][1] <= min(fixed.values()) + 1e-12
     assert np.mean(regrets) == pytest.approx(steps["greedy"][1] - np.mean(
         [min(o["kl_first_action"].values()) for o in r["per_object"]]))
     for name in r["figures"]:

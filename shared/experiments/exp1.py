@@ -116,7 +116,9 @@ def per_object_table(objects: list[ObjectResult], modalities) -> list[dict]:
 def first_action_regret(objects: list[ObjectResult]) -> dict:
     """Where greedy's first choice loses to the best single action in hindsight: per object,
     KL(final || initial + greedy's m) - min_m KL(final || initial + m), and the predictive
-    p-value of the bag greedy chose (small: the observation surprised the model)."""
+    p-value of the bag greedy chose (small: the observation surprised the model). Also the mean
+    KL of each fixed first action (the same m for every object): the best of those is the best
+    non-adaptive choice in hindsight, against which greedy's adaptivity is measured."""
     rows = []
     for j, o in enumerate(objects):
         if not o.kl_first_action:
@@ -127,7 +129,12 @@ def first_action_regret(objects: list[ObjectResult]) -> dict:
                      "regret": o.kl_first_action[g] - o.kl_first_action[best],
                      "greedy_p": o.predictive_p.get(g)})
     regrets = [r["regret"] for r in rows]
+    scored = [o.kl_first_action for o in objects if o.kl_first_action]
+    fixed = {m: float(np.mean([kl[m] for kl in scored])) for m in scored[0]} if scored else {}
     return {"mean": float(np.mean(regrets)) if rows else None,
+            # the same first action for every object, the best one chosen in hindsight
+            "fixed_action_kl": fixed,
+            "best_fixed_action": min(fixed, key=fixed.get) if fixed else None,
             "objects": sorted(rows, key=lambda r: -r["regret"])}
 
 

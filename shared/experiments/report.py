@@ -133,7 +133,10 @@ def claims_table(claims: list[dict]) -> str:
 def regret_table(regret: dict, n: int = 8) -> list[str]:
     """Markdown lines: the objects where greedy's first action lost most to the best one."""
     rows = [o for o in regret["objects"] if o["regret"] > 0][:n]
+    fixed = ", ".join(f"{m} {v:.4f}" for m, v in regret["fixed_action_kl"].items())
     lines = ["## Greedy's first action against the best one in hindsight", "",
+             f"Mean KL after the same first action for every object: {fixed} (best: "
+             f"{regret['best_fixed_action']}).", "",
              f"Mean regret {regret['mean']:.4f} (KL after greedy's first action minus the "
              f"smallest KL any first action reaches). p: posterior predictive p-value of the "
              f"bag greedy chose at the initial belief (small: the model did not expect it; near 1: "
