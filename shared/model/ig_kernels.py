@@ -165,16 +165,14 @@ def _sum_exp(row, mx, tmp, bits):
 
 
 @njit(cache=True, fastmath=True)
-def _row_pair(counts, i0, i1, logp_t, log_mult, rows, q):
-    """rows[q], rows[q + 1] = log_mult + counts[i0 | i1] @ logp_t. Four codebook rows per pass
-    and two output rows at once: each loaded log p feeds two FMAs and each stored row value four
-    (the plain one-row form is bound by its stores). Filling a block of rows first and taking
-    the log-sum-exps after (``eq3_terms``) measured 23 % faster than one pair at a time."""
+def _row_pair(counts, i0, i1, logp_t, log_mult, r0, r1):
+    """r0, r1 = log_mult + counts[i0 | i1] @ logp_t. Four codebook rows per pass and two output
+    rows at once: each loaded log p feeds two FMAs and each stored row value four (the plain
+    one-row form is bound by its stores). The rows start from log_mult by a loop: the slice
+    assignment ``r0[:] = log_mult`` made the whole of eq3_terms 1.19x slower."""
     v = counts.shape[1]
     d = logp_t.shape[1]
     v4 = v - v % 4
-    r0 = rows[q]
-    r1 = rows[q + 1]
     for j in range(d):
         r0[j] = log_mult[j]
         r1[j] = log_mult[j]
@@ -223,19 +221,18 @@ _ROW_BLOCK = 32  # rows per parallel task (even: rows go in pairs)
 @njit(cache=True, fastmath=True, parallel=True)
 def eq3_terms(counts, logp_t, log_mult, own, log_k, out):
     """out[i] = L[i, own[i]] - log((1/K) sum_u mult_u exp L[i, u]) with L = counts @ logp_t,
-    u over the distinct particles (multiplicity mult_u): per block of rows, L's rows two at a
-    time, then their log-sum-exps; blocks run on numba's threads (every row's arithmetic is the
-    same for any thread count)."""
+    u over the distinct particles (multiplicity mult_u), two rows at a time in L1; blocks of
+    rows run on numba's threads (every row's arithmetic is the same for any thread count)."""
     k = counts.shape[0]
     d = logp_t.shape[1]
     n_blocks = (k + _ROW_BLOCK - 1) // _ROW_BLOCK
     for blk in prange(n_blocks):
-        rows = np.empty((_ROW_BLOCK, d), dtype=np.float32)
+        r0 = np.empty(d, dtype=np.float32)
+        r1 = np.empty(d, dtype=np.float32)
         tmp = np.empty(d, dtype=np.float32)
         bits = np.empty(d, dtype=np.int32)
-        lo = blk * _ROW_BLOCK
-        hi = min(k, lo + _ROW_BLOCK)
-        for i in range(lo, hi, 2):  # odd K: the last row is computed twice (q + 1 < _ROW_BLOCK)
-            _row_pair(counts, i, min(i + 1, k - 1), logp_t, log_mult, rows, i - lo)
-        for i in range(lo, hi):
-            out[i] = _row_term(rows[i - lo], own[i], log_mult, log_k, tmp, bits)
+        for i in range(blk * _ROW_BLOCK, min(k, (blk + 1) * _ROW_BLOCK), 2):
+            i1 = min(i + 1, k - 1)  # odd K: the last row is evaluated twice
+            _row_pair(counts, i, i1, logp_t, log_mult, r0, r1)
+            out[i] = _row_term(r0, own[i], log_mult, log_k, tmp, bits)
+            out[i1] = _row_term(r1, own[i1], log_mult, log_k, tmp, bits)
