@@ -64,7 +64,8 @@ def test_stream_uniforms_are_splitmix64():
     assert 0.0 <= got.min() and got.max() < 1.0
 
 
-@pytest.mark.parametrize("v", [9, 150])  # per-edge counting / guide table
+# per-edge counting (edges four at a time, then the rest: 4, 5, 7, 9 bins) / guide table (150)
+@pytest.mark.parametrize("v", [4, 5, 7, 9, 150])
 def test_stream_counts_match_a_per_feature_search(v):
     rng = np.random.default_rng(v)
     k = 37

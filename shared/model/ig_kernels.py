@@ -72,6 +72,8 @@ def stream_uniforms(base, k, out):
 # The cdf rows end in inf: no "no-infs" fast-math flag here. Reassociating the float32 sums of
 # 0/1 is exact (they are integers below 2^24) and lets them vectorise.
 _FASTMATH_WITH_INFS = {"reassoc", "nsz", "contract"}
+_ONE = np.float32(1.0)
+_ZERO = np.float32(0.0)
 
 
 @njit(cache=True, fastmath=_FASTMATH_WITH_INFS)
@@ -80,12 +82,30 @@ def _particle_counts(c, u, guide, out):
     v_count = c.shape[0]
     n = u.shape[0]
     if v_count <= _EDGE_COUNT_MAX_BINS:
+        # four edges per pass over u: four independent sums (one edge at a time is bound by
+        # its single sum's add latency; this takes 0.6 of its time at 25 bins, 200 features)
+        edges = v_count - 1
+        e4 = edges - edges % 4
         below_prev = np.float32(0.0)
-        for v in range(v_count - 1):
+        for v in range(0, e4, 4):
+            c0, c1, c2, c3 = c[v], c[v + 1], c[v + 2], c[v + 3]
+            b0 = b1 = b2 = b3 = np.float32(0.0)
+            for i in range(n):
+                x = u[i]
+                b0 += _ONE if x < c0 else _ZERO
+                b1 += _ONE if x < c1 else _ZERO
+                b2 += _ONE if x < c2 else _ZERO
+                b3 += _ONE if x < c3 else _ZERO
+            out[v] = b0 - below_prev
+            out[v + 1] = b1 - b0
+            out[v + 2] = b2 - b1
+            out[v + 3] = b3 - b2
+            below_prev = b3
+        for v in range(e4, edges):
             cv = c[v]
             below = np.float32(0.0)
             for i in range(n):
-                below += np.float32(1.0) if u[i] < cv else np.float32(0.0)
+                below += _ONE if u[i] < cv else _ZERO
             out[v] = below - below_prev
             below_prev = below
         out[v_count - 1] = n - below_prev
