@@ -134,8 +134,13 @@ def test_claims_on_a_constructed_result():
     runs = [{"ari": a, "test_accuracy_all_modalities": 1.0, "kl_after_one_action_mean": one,
              "kl_per_step": steps, "ig_evaluations": {"greedy": 6, "lazy_greedy": 5},
              "greedy_equals_lazy": True, "seeds": {"base": s}} for s, a in enumerate([0.8, 1, 1])]
+    for r, fixed in zip(runs, ({"a": 0.3, "b": 0.1}, {"a": 0.5, "b": 0.2}, {"a": 0.4, "b": 0.9}),
+                        strict=True):
+        r["first_action_regret"] = {"mean": fixed["b"], "fixed_action_kl": fixed}
     summary = summarize_seeds(runs, exp1_claims)
     assert summary["median"]["ari"] == 1.0 and summary["seeds"] == [0, 1, 2]
+    assert summary["median"]["first_action_regret"] == {
+        "mean": 0.2, "fixed_action_kl": {"a": 0.4, "b": 0.2}}
     assert all(c["passed"] for c in summary["claims"])
     assert not summary["claims_per_seed"][0][0]["passed"]  # ARI 0.8 on seed 0
 

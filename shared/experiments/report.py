@@ -104,6 +104,12 @@ def summarize_seeds(runs: list[dict], claims_fn) -> dict:
     med["kl_per_step"] = {k: np.median([r["kl_per_step"][k] for r in runs], axis=0).tolist()
                           for k in runs[0]["kl_per_step"]}
     med["greedy_equals_lazy"] = bool(np.median([r["greedy_equals_lazy"] for r in runs]) >= 0.5)
+    if all(r.get("first_action_regret", {}).get("fixed_action_kl") for r in runs):
+        regret = [r["first_action_regret"] for r in runs]
+        med["first_action_regret"] = {
+            "mean": float(np.median([g["mean"] for g in regret])),
+            "fixed_action_kl": {m: float(np.median([g["fixed_action_kl"][m] for g in regret]))
+                                for m in regret[0]["fixed_action_kl"]}}
     if "confusing_object" in runs[0]:
         med["confusing_object"] = {"final_mass": np.median(
             [r["confusing_object"]["final_mass"] for r in runs], axis=0).tolist()}
