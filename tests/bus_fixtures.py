@@ -24,7 +24,6 @@ REPO = Path(__file__).resolve().parents[1]
 ROBOT = "test_bot"
 
 
-
 free_port = free_loopback_port
 
 

@@ -33,10 +33,17 @@ def exp1_dir() -> Path:
 # 10 readings of weight 10 each, to 50. These were hand-set, and confirmed by looking at test-split
 # accuracy (i.e. tuned on the test set). The label-free choice (shared.model.weights, held-out
 # cross-modal predictive likelihood; what `saguri experiment exp1` uses by default) picks
-# {v: 170, as: 300, ah: 300, h: 100} instead (see test_weights.py).
+# EXP1_SELECTED_WEIGHTS instead (see test_weights.py); tests that need the model of `saguri
+# experiment exp1` take those as input rather than spend the selection's minutes.
 EXP1_WEIGHTS = {"v": 170, "as": 170, "ah": 170, "h": 50}
+EXP1_SELECTED_WEIGHTS = {"v": 170, "as": 300, "ah": 300, "h": 100}
 
 
 @pytest.fixture(scope="session")
 def exp1_weights() -> dict[str, int]:
     return dict(EXP1_WEIGHTS)
+
+
+@pytest.fixture(scope="session")
+def exp1_selected_weights() -> dict[str, int]:
+    return dict(EXP1_SELECTED_WEIGHTS)

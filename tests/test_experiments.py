@@ -86,17 +86,14 @@ def test_exp1_paper_claims(exp1):
     assert r["ig_evaluations"]["lazy_greedy"] <= r["ig_evaluations"]["greedy"]
 
 
-LABEL_FREE_WEIGHTS = {"v": 170, "as": 300, "ah": 300, "h": 100}  # the selection's (test_weights)
-
-
 @pytest.mark.slow
-def test_exp1_claims_hold_where_the_model_is_right(exp1_dir):
+def test_exp1_claims_hold_where_the_model_is_right(exp1_dir, exp1_selected_weights):
     """With every test object's bags drawn from the trained model (given its real
     observations), the paper's claims hold on the median over 5 seeds: what the method promises
     when its model is right. On the real observations two of them fail (see README)."""
     from shared.experiments.exp1 import Exp1Config, run_exp1
 
-    runs = [run_exp1(exp1_dir, Exp1Config(seed=s, mhdp={"modality_weights": LABEL_FREE_WEIGHTS},
+    runs = [run_exp1(exp1_dir, Exp1Config(seed=s, mhdp={"modality_weights": exp1_selected_weights},
                                           test_from="model", predictive_draws=0),
                      progress=False) for s in range(5)]
     assert all(r["test_from"] == "model" for r in runs)
@@ -107,17 +104,17 @@ def test_exp1_claims_hold_where_the_model_is_right(exp1_dir):
     assert med["greedy"][1] < 0.5 * med["random_average"][1]
 
 
-def test_model_replicates_have_the_totals_recognition_sees(exp1_dir):
+def test_model_replicates_have_the_totals_recognition_sees(exp1_dir, exp1_selected_weights):
     from shared.data.dataset import load_dataset
     from shared.experiments.exp1 import Exp1Config, replicate_test
     from shared.model.mhdp import MHDP
 
     ds = load_dataset(exp1_dir)
-    params = MHDP(modality_weights=LABEL_FREE_WEIGHTS, random_state=0, n_chains=1,
+    params = MHDP(modality_weights=exp1_selected_weights, random_state=0, n_chains=1,
                   n_iter=30, n_burnin=10).fit(ds.training).params_
     cfg = Exp1Config(n_samples=50, recognition_burnin=5)
     rep = replicate_test(params, ds.test, cfg)
-    for m, w in LABEL_FREE_WEIGHTS.items():
+    for m, w in exp1_selected_weights.items():
         assert rep[m].shape == ds.test[m].shape and np.all(rep[m].sum(axis=1) == w)
         assert not np.array_equal(rep[m], ds.test[m])
     again = replicate_test(params, ds.test, cfg)

@@ -92,16 +92,15 @@ def test_chain_zero_of_several_is_the_single_chain(exp1, fitted):
     np.testing.assert_allclose(four.posterior, four.particles.mean(axis=0))
 
 
-def test_several_short_chains_give_a_steadier_posterior(exp1):
+def test_several_short_chains_give_a_steadier_posterior(exp1, exp1_selected_weights):
     # With every modality observed, one long chain may keep to one of two explanations of an
     # object: its posterior varies from seed to seed far more than that of pooled short chains.
     # The model of `saguri experiment exp1 --seed 0` (its label-free weights), where objects
     # with two explanations occur.
     from shared.model.seeds import derive_seed
 
-    weights = {"v": 170, "as": 300, "ah": 300, "h": 100}
-    params = MHDP(modality_weights=weights, random_state=derive_seed(0, "mhdp") % 2**31).fit(
-        exp1.training).params_
+    params = MHDP(modality_weights=exp1_selected_weights,
+                  random_state=derive_seed(0, "mhdp") % 2**31).fit(exp1.training).params_
 
     def spread(**kw):
         out = []

@@ -116,4 +116,3 @@ def test_dataset_world_answers_recorded_bags():
         w.perform("object01", "lick", None)
     with pytest.raises(WorldError, match="spin"):
         DatasetWorld(ds, durations={"spin": 1.0})
-

@@ -37,7 +37,6 @@ def add_arguments(p) -> None:
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
 
 
-
 def _spec(path: Path, endpoint: str, sets: list[str], names: list[str], router: bool) -> Path:
     lines = ["[launch]", f'robot = "{ROBOT}"', f'connect = "{endpoint}"', "set = ["]
     lines += [f"  {json.dumps(s)}," for s in sets] + ["]"]

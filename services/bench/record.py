@@ -32,7 +32,6 @@ def add_arguments(p) -> None:
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
 
 
-
 class _Procs:
     def __init__(self, log_dir: Path):
         self.log_dir, self.procs = log_dir, []

@@ -61,7 +61,6 @@ def publish_run(bus, records, speed: float = 1.0, progress: bool = True) -> dict
     """Publish each record's original bytes on its key, paced by its receive time."""
     from tqdm import tqdm
 
-
     if speed < 0:
         raise ValueError("speed must be >= 0")
     sent = skipped = 0

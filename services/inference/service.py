@@ -82,8 +82,8 @@ class InferenceService(Service):
                 self.pending.setdefault(e, []).append(f)  # its start event is on its way
             else:
                 self.counters["stale_features"] += 1
-                log.warning("features of episode %d step %d came after %d later episodes "
-                            "started; ignored", e, f.header.step, KEEP_EPISODES)
+                log.warning("features of episode %d step %d are older than the %d episodes "
+                            "kept; ignored", e, f.header.step, KEEP_EPISODES)
             return
         self._recognise(bags, bags.add(f.header.step, f.modality, f.counts))
 

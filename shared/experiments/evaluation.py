@@ -209,4 +209,3 @@ def evaluate_object(params, bags: Mapping[str, np.ndarray], initial: Sequence[st
         posteriors=posteriors, hindsight=mode, n_recognitions=len(rec.cache),
         gain_increases=gain_increases(traces["greedy"]),
         kl_first_action=first, predictive_p=checks)
-

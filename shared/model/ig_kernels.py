@@ -86,10 +86,10 @@ def _particle_counts(c, u, guide, out):
         # its single sum's add latency; this takes 0.6 of its time at 25 bins, 200 features)
         edges = v_count - 1
         e4 = edges - edges % 4
-        below_prev = np.float32(0.0)
+        below_prev = _ZERO
         for v in range(0, e4, 4):
             c0, c1, c2, c3 = c[v], c[v + 1], c[v + 2], c[v + 3]
-            b0 = b1 = b2 = b3 = np.float32(0.0)
+            b0 = b1 = b2 = b3 = _ZERO
             for i in range(n):
                 x = u[i]
                 b0 += _ONE if x < c0 else _ZERO
@@ -103,7 +103,7 @@ def _particle_counts(c, u, guide, out):
             below_prev = b3
         for v in range(e4, edges):
             cv = c[v]
-            below = np.float32(0.0)
+            below = _ZERO
             for i in range(n):
                 below += _ONE if u[i] < cv else _ZERO
             out[v] = below - below_prev

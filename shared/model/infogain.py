@@ -215,4 +215,3 @@ def remaining_divergence(belief, params, seed: int,
         raise ValueError(f"observed contains unknown modalities {sorted(unknown)}")
     rest = [m for m in params.modalities if m not in obs]
     return set_information_gain(belief, params, rest, seed)
-
