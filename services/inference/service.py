@@ -7,10 +7,9 @@ from __future__ import annotations
 
 import logging
 
-import numpy as np
-
 from services.inference.state import EpisodeBags, recognise_due
 from shared.agentconfig import AgentConfig
+from shared.bus.early import EarlyMessages
 from shared.bus.service import Service
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
@@ -18,6 +17,7 @@ from shared.contract.actions import action_map, initial_modalities
 from shared.contract.model_check import model_reply
 from shared.model.episode import recognize_step
 from shared.model.params import ModelParams
+from shared.model.warmup import warm_up
 
 log = logging.getLogger("saguri.inference")
 KEEP_EPISODES = 4  # recent episodes whose late features are still recognised
@@ -37,14 +37,11 @@ class InferenceService(Service):
         p = self.params
         log.info("model %s from %s: %d categories, modalities %s", p.model_id, path,
                  p.n_categories, ",".join(p.modalities))
-        self.known = Known(modalities=set(p.modalities),
-                           vocab={mod: ph.shape[1] for mod, ph in zip(p.modalities, p.phi,
-                                                                       strict=True)},
-                           n_columns=p.n_categories + 1)
+        self.known = Known.of_model(p)
         self.kwargs = {"n_burnin": self.cfg.inference.n_burnin}
-        recognize_step(p, {p.modalities[0]: np.ones(p.phi[0].shape[1], np.int64)}, 0, 0, 8)
+        warm_up(p)
         self.episodes: dict[int, EpisodeBags] = {}
-        self.pending: dict[int, list[m.Features]] = {}
+        self.early = EarlyMessages()  # features that overtook their episode's start
         self.action_modality: dict[str, str] = {}
         self.subscribe(keys.episode(self.robot), m.EpisodeEvent, self.on_episode)
         self.subscribe(keys.features(self.robot, "*"), m.Features, self.on_features,
@@ -69,17 +66,16 @@ class InferenceService(Service):
             del self.episodes[old]
         if not initial:
             self._recognise(bags, [0])
-        for f in self.pending.pop(e, []):
+        for f in self.early.release(e):
             self.on_features(f, "")
-        for old in [k for k in self.pending if k < e]:
-            del self.pending[old]
 
     def on_features(self, f: m.Features, key: str) -> None:
         e = f.header.episode
         bags = self.episodes.get(e)
         if bags is None:
-            if not self.episodes or e > max(self.episodes):
-                self.pending.setdefault(e, []).append(f)  # its start event is on its way
+            if self.early.is_early(e, self.episodes):
+                if not self.early.hold(e, f):  # its start event is on its way
+                    self.counters["early_dropped"] += 1
             else:
                 self.counters["stale_features"] += 1
                 log.warning("features of episode %d step %d are older than the %d episodes "

@@ -9,20 +9,19 @@ from __future__ import annotations
 import logging
 import time
 
-import numpy as np
-
 from services.planner.logic import LiveEpisode, Settings, answer
 from shared.agentconfig import AgentConfig, planner_limits
 from shared.bus.base import QueryError
+from shared.bus.early import EarlyMessages
 from shared.bus.service import Service
 from shared.config import ConfigError
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
 from shared.contract.actions import action_map, durations_by_modality
 from shared.contract.model_check import model_params
-from shared.model.episode import POLICIES, recognize_step
-from shared.model.infogain import information_gains
+from shared.model.episode import POLICIES
 from shared.model.params import ModelParams
+from shared.model.warmup import warm_up
 
 log = logging.getLogger("saguri.planner")
 
@@ -44,24 +43,14 @@ class PlannerService(Service):
                                  {"n_burnin": pc.n_burnin})
         self._set_actions(given, None)
         self.episodes: dict[int, LiveEpisode] = {}
-        self.pending: dict[int, list[m.BeliefMsg]] = {}
+        self.early = EarlyMessages()  # beliefs that overtook their episode's start
         self.subscribe(keys.episode(self.robot), m.EpisodeEvent, self.on_episode)
         self.subscribe(keys.belief(self.robot), m.BeliefMsg, self.on_belief,
                        lambda: self.known)
         self.serve(keys.plan(self.robot), m.PlanQuery, m.PlanReply, self.on_plan,
                    lambda: self.known)
-        self._warm_up()
+        warm_up(self.params, gains=True)
         log.info("model %s, policy %s", self.model_id, pc.policy)
-
-    def _warm_up(self) -> None:
-        """Load the numba kernels before declaring ready (else the first decision pays it)."""
-        p = self.params
-        bag = np.ones(p.phi[0].shape[1], np.int64)
-        belief = recognize_step(p, {p.modalities[0]: bag}, 0, 0, 8)
-        # Every candidate set size: one candidate and several take different kernels.
-        information_gains(belief, p, p.modalities[1:2] or p.modalities[:1], 0)
-        if len(p.modalities) > 2:
-            information_gains(belief, p, p.modalities[1:], 0)
 
     def _load_model(self):
         src = self.cfg.planner.model_source
@@ -87,10 +76,7 @@ class PlannerService(Service):
         p = self.params
         self.action_modality = action_map(p.modalities, given)
         self.durations = durations_by_modality(self.action_modality, durations)
-        self.known = Known(actions=set(self.action_modality), modalities=set(p.modalities),
-                           vocab={mod: ph.shape[1] for mod, ph in zip(p.modalities, p.phi,
-                                                                       strict=True)},
-                           n_columns=p.n_categories + 1)
+        self.known = Known.of_model(p, actions=self.action_modality)
 
     def on_episode(self, ev: m.EpisodeEvent, key: str) -> None:
         e = ev.header.episode
@@ -99,16 +85,15 @@ class PlannerService(Service):
             return
         self._set_actions(ev.action_modality, ev.action_duration)
         self.episodes = {e: LiveEpisode(self.params, ev, self.settings)}
-        for b in self.pending.pop(e, []):
+        for b in self.early.release(e):
             self.on_belief(b, "")
-        self.pending = {k: v for k, v in self.pending.items() if k > e}
 
     def on_belief(self, msg: m.BeliefMsg, key: str) -> None:
         e, step = msg.header.episode, msg.header.step
         live = self.episodes.get(e)
         if live is None:
-            if not self.episodes or e > max(self.episodes):
-                self.pending.setdefault(e, []).append(msg)
+            if self.early.is_early(e, self.episodes) and not self.early.hold(e, msg):
+                self.counters["early_dropped"] += 1
             return
         if msg.model_id != self.model_id:
             log.warning("belief of model %s ignored (planner holds %s)", msg.model_id,

@@ -1,9 +1,9 @@
 """The recorder: every publication under ``saguri/@v1/**`` -> one run file (MCAP).
 
-The zenoh callback stamps the receive time and enqueues (under a lock, so queue order is time
-order); the loop writes. The run file's metadata holds the versions, the merged configuration
-(and the TOML file's text), the base seed and model file hash; the end record adds the seeds
-and model ids seen. Each model id seen on the bus is fetched once from inference
+Every publication reaches the loop undecoded, with its receive time, in receive-time order
+(``subscribe_raw``); the loop writes it. The run file's metadata holds the versions, the merged
+configuration (and the TOML file's text), the base seed and model file hash; the end record
+adds the seeds and model ids seen. Each model id seen on the bus is fetched once from inference
 (``ModelQuery``) and attached. SIGTERM/SIGINT: the queue is drained and the file finished.
 """
 
@@ -13,9 +13,7 @@ import hashlib
 import json
 import logging
 import platform
-import queue
 import socket
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -92,7 +90,6 @@ class Recorder(Service):
 
     def __init__(self, cfg: RecorderConfig, bus=None, config_file: str = "",
                  sets: list[str] = ()):
-        super().__init__(cfg, bus)
         rc = cfg.recorder
         if rc.compression not in COMPRESSION:
             raise ConfigError(f"recorder.compression: expected one of "
@@ -100,7 +97,7 @@ class Recorder(Service):
         if rc.chunk_kb < 1 or rc.flush_s <= 0 or rc.rotate_mb < 0 or rc.queue_size < 1:
             raise ConfigError("recorder: chunk_kb >= 1, flush_s > 0, rotate_mb >= 0 and "
                               "queue_size >= 1 needed")
-        self.inbox = queue.Queue(maxsize=rc.queue_size)
+        super().__init__(cfg, bus, inbox_size=rc.queue_size)
         try:
             self.run_id = run_id(rc.run_id)
         except ValueError as e:
@@ -108,7 +105,6 @@ class Recorder(Service):
         self.path = Path(rc.path) if rc.path else Path(rc.dir) / f"{self.run_id}.mcap"
         self.config_file, self.sets = config_file, list(sets)
         self.writer: RunWriter | None = None
-        self._lock = threading.Lock()
         self._models: dict[str, dict] = {}  # model id -> {"robot", "tries", "next"}
         self.seeds: dict[str, int] = {}
 
@@ -149,21 +145,8 @@ class Recorder(Service):
                                 compression=rc.compression, rotate_bytes=rc.rotate_mb * 2**20,
                                 flush_s=rc.flush_s)
         for expr in rc.keys:
-            self._handles.append(self.bus.subscribe(expr, self._on_sample))
+            self.subscribe_raw(expr, self._record)
         log.info("recording %s to %s", ", ".join(rc.keys), self.path)
-
-    def _on_sample(self, key: str, payload: bytes) -> None:
-        with self._lock:  # zenoh threads: stamp and enqueue only, in one order
-            try:
-                self.inbox.put_nowait(("rec", key, payload, time.time_ns()))
-            except queue.Full:
-                self.counters["dropped"] += 1
-
-    def _handle(self, item) -> None:
-        if isinstance(item, tuple) and item[0] == "rec":
-            self._record(*item[1:])
-        else:
-            super()._handle(item)
 
     def _record(self, key: str, payload: bytes, t_ns: int) -> None:
         self.writer.write(key, payload, t_ns)
@@ -221,14 +204,9 @@ class Recorder(Service):
     def teardown(self) -> None:
         if self.writer is None:
             return
-        while True:  # subscriptions are gone: write what is still queued
-            try:
-                item = self.inbox.get_nowait()
-            except queue.Empty:
-                break
-            if isinstance(item, tuple) and item[0] == "rec":
-                self._record(*item[1:])
-        paths = self.writer.close({"seeds": self.seeds, "dropped": self.counters["dropped"],
+        self.drain()  # subscriptions are gone: write what is still queued
+        paths = self.writer.close({"seeds": self.seeds,
+                                   "dropped": self.counters["inbox_overflow"],
                                    "recorder_counters": dict(self.counters)})
         log.info("run %s finished: %d messages in %s", self.run_id, self.counters["recorded"],
                  ", ".join(map(str, paths)))

@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,6 +24,19 @@ from shared.contract import messages as m
 from sim.worlds import action_seed, episode_seed, make_world
 
 log = logging.getLogger("saguri.simdriver")
+
+
+@dataclass
+class CurrentEpisode:
+    """The episode the sim driver is running."""
+
+    episode: int  # 1, 2, ...
+    object_id: str
+    seed: int
+    step: int = 0  # last step performed
+    performed: set[str] = field(default_factory=set)  # actions done so far
+    n_actions: int = 0  # actions performed after step 0
+    deadline: float = 0.0  # monotonic time by which the next decision must arrive
 
 
 class SimDriver(Service):
@@ -46,11 +60,11 @@ class SimDriver(Service):
             raise ValueError(f"episode.objects: unknown object(s) {unknown}")
         self.objects = list(ep.objects) or ids
         self.index = 0  # episodes started so far
-        self.current: dict | None = None
+        self.current: CurrentEpisode | None = None
         self.done = False
         self._present: set[str] = set()
         self._lock = threading.Lock()
-        self._handles.append(self.bus.watch_alive(keys.alive(self.robot, "**"), self._on_alive))
+        self.own(self.bus.watch_alive(keys.alive(self.robot, "**"), self._on_alive))
         self.subscribe(keys.decision(self.robot), m.Decision, self.on_decision)
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -71,7 +85,7 @@ class SimDriver(Service):
             if self._ready():
                 self.start_next()
             return
-        if time.monotonic() > self.current["deadline"]:
+        if time.monotonic() > self.current.deadline:
             self.end_episode("timeout")
 
     def start_next(self) -> None:
@@ -84,8 +98,7 @@ class SimDriver(Service):
         self.index += 1
         object_id = self.objects[(self.index - 1) % n]
         seed = episode_seed(ep.seed, self.index, object_id)
-        self.current = {"episode": self.index, "object_id": object_id, "seed": seed,
-                        "step": 0, "done": set(), "n_actions": 0}
+        self.current = CurrentEpisode(self.index, object_id, seed)
         w = self.world
         self.publish(keys.episode(self.robot), m.EpisodeEvent(
             header=self.header(self.index, 0), event="start", object_id=object_id, seed=seed,
@@ -97,24 +110,24 @@ class SimDriver(Service):
         self._arm()
 
     def _arm(self) -> None:
-        self.current["deadline"] = time.monotonic() + self.cfg.episode.decision_timeout_s
+        self.current.deadline = time.monotonic() + self.cfg.episode.decision_timeout_s
 
     def perform(self, action: str, step: int) -> None:
         cur = self.current
-        rng = np.random.default_rng(action_seed(cur["seed"], step, action))
-        raw = self.world.perform(cur["object_id"], action, rng)
-        cur["done"].add(action)
+        rng = np.random.default_rng(action_seed(cur.seed, step, action))
+        raw = self.world.perform(cur.object_id, action, rng)
+        cur.performed.add(action)
         self.publish(keys.raw(self.robot, action), m.RawSensing(
-            header=self.header(cur["episode"], step), object_id=raw.object_id, action=action,
+            header=self.header(cur.episode, step), object_id=raw.object_id, action=action,
             modality=raw.modality, duration_s=float(raw.duration_s),
             data={k: np.asarray(v) for k, v in raw.data.items()}))
 
     def end_episode(self, reason: str) -> None:
         cur = self.current
         self.publish(keys.episode(self.robot), m.EpisodeEvent(
-            header=self.header(cur["episode"], cur["step"]), event="end",
-            object_id=cur["object_id"], seed=cur["seed"], world=self.world.name,
-            label=self.labelled.label(cur["object_id"]), reason=reason))
+            header=self.header(cur.episode, cur.step), event="end",
+            object_id=cur.object_id, seed=cur.seed, world=self.world.name,
+            label=self.labelled.label(cur.object_id), reason=reason))
         self.counters["episodes"] += 1
         self.current = None
         self.start_next()
@@ -122,22 +135,22 @@ class SimDriver(Service):
     def on_decision(self, msg: m.Decision, key: str) -> None:
         cur = self.current
         h = msg.header
-        if cur is None or h.episode != cur["episode"] or h.step != cur["step"] + 1:
+        if cur is None or h.episode != cur.episode or h.step != cur.step + 1:
             self.counters["stale_decisions"] += 1  # another planner instance, or an old one
             return
-        cur["step"] = h.step
+        cur.step = h.step
         if msg.action is None:
             self.end_episode(msg.reason or "stop")
             return
-        if msg.action not in self.world.action_modality or msg.action in cur["done"]:
-            log.warning("episode %d: bad decision %r", cur["episode"], msg.action)
+        if msg.action not in self.world.action_modality or msg.action in cur.performed:
+            log.warning("episode %d: bad decision %r", cur.episode, msg.action)
             self.end_episode("bad_decision")
             return
         cap = self.cfg.episode.max_actions
-        if cap and cur["n_actions"] >= cap:
+        if cap and cur.n_actions >= cap:
             self.end_episode("max_actions")
             return
-        cur["n_actions"] += 1
+        cur.n_actions += 1
         self.perform(msg.action, h.step)
         self._arm()
 

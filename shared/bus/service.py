@@ -5,6 +5,11 @@ session (context manager), calls ``setup`` (declare subscriptions/queryables), d
 liveliness token ``alive/<service>/<instance>`` once ready, then loops: decode + validate
 each inbox item and call its handler, call ``tick``, publish the heartbeat ``Status``.
 SIGINT/SIGTERM end the loop; the token, declarations and session are released; exit code 0.
+
+The hooks a service uses: ``subscribe`` (typed, validated messages), ``serve`` (queries, one
+reply each), ``subscribe_raw`` (the payload bytes with their receive time, e.g. to record
+them), ``own`` (any other declaration, released with the rest), ``drain`` (handle what is
+still queued, e.g. before closing a file).
 """
 
 from __future__ import annotations
@@ -19,7 +24,7 @@ from collections.abc import Callable
 from contextlib import nullcontext
 from typing import Any, ClassVar
 
-from shared.bus.base import Bus, QueryError
+from shared.bus.base import Bus, Handle, QueryError
 from shared.bus.zconfig import instance_name
 from shared.config import ServiceConfig
 from shared.contract import ContractError, Known, decode, encode, keys
@@ -46,20 +51,22 @@ class Service:
     config_class: ClassVar[type] = ServiceConfig
     tick_s: ClassVar[float] = 0.05  # upper bound between two ``tick`` calls
 
-    def __init__(self, cfg: Any, bus: Bus | None = None):
+    def __init__(self, cfg: Any, bus: Bus | None = None, inbox_size: int | None = None):
+        """``inbox_size``: messages buffered between the bus and the loop
+        (``bus.queue_size`` unless given)."""
         keys.chunk(self.name, "service name")
         self.cfg = cfg
         self.robot = keys.chunk(cfg.bus.robot, "robot")
         self.instance = instance_name(cfg.bus)
         self.source = f"{self.name}/{self.instance}"
         self.bus: Bus | None = bus
-        self._own_bus = bus is None
-        self.inbox: queue.Queue = queue.Queue(maxsize=cfg.bus.queue_size)
+        self.inbox: queue.Queue = queue.Queue(maxsize=inbox_size or cfg.bus.queue_size)
         self.counters: Counter[str] = Counter()
         self.model_id = ""
         self.state = "starting"
         self._seq: Counter[str] = Counter()
         self._handles: list = []
+        self._raw_lock = threading.Lock()
         self._stop = threading.Event()
         self._t0 = time.monotonic()
 
@@ -89,8 +96,23 @@ class Service:
         """``handler(msg, key)`` runs on the loop for each valid message; invalid ones are
         counted (``rejected``) and logged, never passed on."""
         entry = (msg_type, handler, known)
-        self._handles.append(self.bus.subscribe(
+        self.own(self.bus.subscribe(
             key_expr, lambda key, payload: self._enqueue(("sample", key, payload, entry))))
+
+    def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes, int], None]) -> None:
+        """``handler(key, payload, t_ns)`` runs on the loop for every publication on
+        ``key_expr``, undecoded; ``t_ns`` is the receive time (ns since the epoch), and the
+        handler sees the publications in receive-time order."""
+        def on_sample(key: str, payload: bytes) -> None:
+            with self._raw_lock:  # zenoh threads: stamp and enqueue in one order
+                self._enqueue(("raw", key, payload, time.time_ns(), handler))
+
+        self.own(self.bus.subscribe(key_expr, on_sample))
+
+    def own(self, handle: Handle) -> Handle:
+        """Release ``handle`` (anything with ``undeclare``) with the service's declarations."""
+        self._handles.append(handle)
+        return handle
 
     def serve(self, key: str, query_type: type[m.Message], reply_type: type[m._Reply],
               handler: Callable[[Any], m._Reply],
@@ -99,8 +121,7 @@ class Service:
         the handler's, or an error reply (bad input names the field; a handler exception is
         an ``internal`` error); then it is dropped. The service keeps serving."""
         entry = (query_type, reply_type, handler, known)
-        self._handles.append(self.bus.serve(
-            key, lambda q: self._enqueue(("query", q, entry))))
+        self.own(self.bus.serve(key, lambda q: self._enqueue(("query", q, entry))))
 
     def publish(self, key: str, msg: m.Message) -> None:
         """Publish ``msg`` on ``key``; stamps the header's per-key ``seq`` and ``stamp_ns``."""
@@ -134,6 +155,10 @@ class Service:
 
     def _handle(self, item) -> None:
         if item is _WAKE:
+            return
+        if item[0] == "raw":
+            _, key, payload, t_ns, handler = item
+            handler(key, payload, t_ns)
             return
         if item[0] == "sample":
             _, key, payload, (msg_type, handler, known) = item
@@ -187,6 +212,13 @@ class Service:
             return False
         self._handle(item)
         return True
+
+    def drain(self) -> int:
+        """Handle every item still in the inbox now; how many there were."""
+        n = 0
+        while self.process():
+            n += 1
+        return n
 
     def run(self) -> int:
         restore = _install_signals(self.stop)

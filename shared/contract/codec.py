@@ -238,6 +238,16 @@ class Known:
     vocab: Mapping[str, int] = field(default_factory=dict)
     n_columns: int | None = None  # C + 1
 
+    @classmethod
+    def of_model(cls, params, actions: Collection[str] | None = None) -> Known:
+        """What a holder of ``params`` (a ``ModelParams``) accepts: its modalities, their
+        vocabulary sizes, its C+1 categories, and ``actions`` if given."""
+        return cls(actions=None if actions is None else set(actions),
+                   modalities=set(params.modalities),
+                   vocab={mod: ph.shape[1] for mod, ph in zip(params.modalities, params.phi,
+                                                               strict=True)},
+                   n_columns=params.n_categories + 1)
+
     def check(self, msg: Message) -> None:
         for allowed, what, paths in ((self.actions, "action", msg.ACTION_FIELDS),
                                      (self.modalities, "modality", msg.MODALITY_FIELDS)):
