@@ -36,7 +36,7 @@ def test_initial_modalities_name_an_unknown_action():
 def test_cost_aware_plan_query_without_known_durations_names_the_problem():
     import numpy as np
 
-    from services.planner.logic import Settings, answer
+    from services.nodes.planner.logic import Settings, answer
     from shared.contract import messages as m
     from shared.contract.actions import action_map
     from shared.model.params import ModelParams

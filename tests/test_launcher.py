@@ -105,8 +105,8 @@ def test_shipped_configs_have_only_known_sections():
     by all of them: every table must belong to some service's configuration."""
     import dataclasses
 
-    from services.recorder.service import RecorderConfig
-    from services.viewer.service import ViewerConfig
+    from services.nodes.recorder.service import RecorderConfig
+    from services.nodes.viewer.service import ViewerConfig
     from shared.agentconfig import AgentConfig
     from shared.config import load_config, read_toml
 

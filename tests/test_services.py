@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from agent_fixtures import N_SAMPLES, agent_sets, reference_decisions
 
-from services.features.service import FeatureService
-from services.inference.service import InferenceService
-from services.planner.service import PlannerService
-from services.simdriver.service import SimDriver
+from services.nodes.features.service import FeatureService
+from services.nodes.inference.service import InferenceService
+from services.nodes.planner.service import PlannerService
+from services.nodes.simdriver.service import SimDriver
 from shared.agentconfig import AgentConfig
 from shared.bus.base import QueryError
 from shared.bus.memory import MemoryBus

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from agent_fixtures import agent_sets
 
-from services.features.service import FeatureService
-from services.inference.service import InferenceService
-from services.simdriver.service import SimDriver
+from services.nodes.features.service import FeatureService
+from services.nodes.inference.service import InferenceService
+from services.nodes.simdriver.service import SimDriver
 from shared.agentconfig import AgentConfig
 from shared.bus.memory import MemoryBus
 from shared.config import load_config
@@ -75,7 +75,7 @@ def test_inference_waits_for_start_and_ignores_duplicates(model_dir, exp1_dir):
 def test_inference_recognises_features_overtaken_by_later_episode_events(model_dir, exp1_dir):
     """On a replayed or congested bus the end of episode 1 and the start of episode 2 can
     arrive before episode 1's last features: those still give episode 1's belief."""
-    from services.inference.service import KEEP_EPISODES
+    from services.nodes.inference.service import KEEP_EPISODES
 
     bus = MemoryBus()
     s = _service(InferenceService, agent_sets(model_dir, exp1_dir), bus)

@@ -17,9 +17,9 @@ from contract_samples import samples
 
 os.environ.setdefault("RERUN_TELEMETRY", "false")
 
-from services.viewer.blueprint import blueprint  # noqa: E402
-from services.viewer.convert import to_rrd  # noqa: E402
-from services.viewer.views import spectrogram  # noqa: E402
+from services.nodes.viewer.blueprint import blueprint  # noqa: E402
+from services.nodes.viewer.convert import to_rrd  # noqa: E402
+from services.nodes.viewer.views import spectrogram  # noqa: E402
 from shared.contract import encode, keys  # noqa: E402
 from shared.recording import RunReader, RunWriter  # noqa: E402
 
@@ -127,7 +127,7 @@ def test_live_viewer_saves_the_loop(router, start_process, tmp_path):
 
 
 def test_bad_output_is_a_config_error():
-    from services.viewer.service import ViewerSection, open_recording
+    from services.nodes.viewer.service import ViewerSection, open_recording
     from shared.config import ConfigError
 
     with pytest.raises(ConfigError, match="viewer.outputs"):

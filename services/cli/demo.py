@@ -74,7 +74,7 @@ def _sets(args, model: Path, spec_services: list[str]) -> list[str]:
 
 
 def _run(args) -> int:
-    from services.cli.demo_view import Collector, print_report
+    from services.demo.view import Collector, print_report
     from services.launcher import Launcher, LaunchError, load_spec
     from shared.bus.zbus import ZenohBus
     from shared.config import ConfigError

@@ -113,8 +113,8 @@ def _bus_mode(args, reader) -> int:
 
 
 def _evaluate(args, reader) -> int:
-    from services.cli.replay_eval import closed_loop, offline
-    from services.cli.replay_run import load_episodes, load_model, replay_config
+    from services.replay.evaluate import closed_loop, offline
+    from services.replay.run import load_episodes, load_model, replay_config
 
     records = reader.read_all()
     cfg = replay_config(reader.meta, args.config, args.sets)
@@ -146,7 +146,7 @@ def _run(args) -> int:
             _say(f"replay: warning: {reader.truncated}")
         code = 0
         if args.to_rrd:
-            from services.viewer.convert import to_rrd
+            from services.nodes.viewer.convert import to_rrd
 
             run_id = str(reader.meta.get("run_id") or "replay")
             counts = to_rrd(reader.records(), args.to_rrd, run_id)

@@ -14,6 +14,6 @@ def register(sub) -> None:
 
 
 def _run(args) -> int:
-    from services.router import main
+    from services.nodes.router import main
 
     return main(args=args)

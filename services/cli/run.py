@@ -1,4 +1,4 @@
-"""`saguri run <service> [options]`: run one service (``services.<service>.main(argv)``)."""
+"""`saguri run <service> [options]`: run one service (``services.nodes.<service>.main(argv)``)."""
 
 from __future__ import annotations
 
@@ -8,14 +8,12 @@ import pkgutil
 import re
 import sys
 
-import services
-
-NOT_SERVICES = {"cli", "bench", "launcher", "router"}
+from services import nodes
 
 
 def available() -> list[str]:
-    return sorted(m.name for m in pkgutil.iter_modules(services.__path__)
-                  if m.ispkg and m.name not in NOT_SERVICES and not m.name.startswith("_"))
+    return sorted(m.name for m in pkgutil.iter_modules(nodes.__path__)
+                  if m.ispkg and not m.name.startswith("_"))
 
 
 def register(sub) -> None:
@@ -29,19 +27,19 @@ def register(sub) -> None:
 
 def load(name: str):
     """The ``main`` of service ``name``; a clear ``SystemExit`` message if there is none."""
-    if not re.fullmatch(r"[a-z][a-z0-9_]*", name) or name in NOT_SERVICES:
+    if not re.fullmatch(r"[a-z][a-z0-9_]*", name):
         raise SystemExit(f"saguri run: {name!r} is not a service "
                          f"(available: {', '.join(available())})")
     try:
-        module = importlib.import_module(f"services.{name}")
+        module = importlib.import_module(f"services.nodes.{name}")
     except ModuleNotFoundError as e:
-        if e.name in (f"services.{name}", "services"):
+        if e.name == f"services.nodes.{name}":
             raise SystemExit(f"saguri run: unknown service {name!r} "
                              f"(available: {', '.join(available())})") from None
         raise
     main = getattr(module, "main", None)
     if main is None:
-        raise SystemExit(f"saguri run: services.{name} has no main(argv)")
+        raise SystemExit(f"saguri run: services.nodes.{name} has no main(argv)")
     return main
 
 

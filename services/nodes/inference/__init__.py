@@ -6,6 +6,6 @@ from shared.bus.entry import service_main
 
 
 def main(argv: list[str] | None = None) -> int:
-    from services.inference.service import InferenceService
+    from services.nodes.inference.service import InferenceService
 
     return service_main(InferenceService, argv)

@@ -6,6 +6,6 @@ from shared.bus.entry import service_main
 
 
 def main(argv: list[str] | None = None) -> int:
-    from services.simdriver.service import SimDriver
+    from services.nodes.simdriver.service import SimDriver
 
     return service_main(SimDriver, argv)

@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
-from services.viewer.service import ViewerSection, close_recording, open_recording
-from services.viewer.views import LoopLogger
+from services.nodes.viewer.service import ViewerSection, close_recording, open_recording
+from services.nodes.viewer.views import LoopLogger
 from shared.contract import ContractError
 
 

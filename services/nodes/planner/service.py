@@ -9,7 +9,7 @@ from __future__ import annotations
 import logging
 import time
 
-from services.planner.logic import LiveEpisode, Settings, answer
+from services.nodes.planner.logic import LiveEpisode, Settings, answer
 from shared.agentconfig import AgentConfig, planner_limits
 from shared.bus.base import QueryError
 from shared.bus.early import EarlyMessages

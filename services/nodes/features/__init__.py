@@ -6,6 +6,6 @@ from shared.bus.entry import service_main
 
 
 def main(argv: list[str] | None = None) -> int:
-    from services.features.service import FeatureService
+    from services.nodes.features.service import FeatureService
 
     return service_main(FeatureService, argv)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.cli.replay_world import Divergence, RecordedWorld
+from services.replay.world import Divergence, RecordedWorld
 from shared.agentconfig import planner_limits
 from shared.contract.actions import action_map, durations_by_modality, initial_modalities
 from shared.model.episode import EpisodePlanner, recognize_step, remaining_step

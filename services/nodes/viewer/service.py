@@ -13,8 +13,8 @@ from pathlib import Path
 
 import rerun as rr
 
-from services.viewer.blueprint import blueprint
-from services.viewer.views import LoopLogger
+from services.nodes.viewer.blueprint import blueprint
+from services.nodes.viewer.views import LoopLogger
 from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
 from shared.config import ConfigError

@@ -6,6 +6,6 @@ from shared.bus.entry import service_main
 
 
 def main(argv: list[str] | None = None) -> int:
-    from services.recorder.service import Recorder
+    from services.nodes.recorder.service import Recorder
 
     return service_main(Recorder, argv)

@@ -6,6 +6,6 @@ from shared.bus.entry import service_main
 
 
 def main(argv: list[str] | None = None) -> int:
-    from services.planner.service import PlannerService
+    from services.nodes.planner.service import PlannerService
 
     return service_main(PlannerService, argv)

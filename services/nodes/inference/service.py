@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import logging
 
-from services.inference.state import EpisodeBags, recognise_due
+from services.nodes.inference.state import EpisodeBags, recognise_due
 from shared.agentconfig import AgentConfig
 from shared.bus.early import EarlyMessages
 from shared.bus.service import Service

@@ -12,7 +12,7 @@ os.environ.setdefault("RERUN_TELEMETRY", "false")
 
 
 def main(argv: list[str] | None = None) -> int:
-    from services.viewer.service import ViewerService
+    from services.nodes.viewer.service import ViewerService
     from shared.bus.entry import service_main
 
     return service_main(ViewerService, argv)

@@ -1,0 +1,1 @@
+"""``saguri demo``: the whole agent on one machine, on objects it has never seen."""
