@@ -125,7 +125,7 @@ def throughput(procs: _Procs, endpoint: str, tmp: Path, n: int, image_every: int
         reader = RunReader(path)
         n_read = sum(1 for _ in reader.records())
         read_s = time.perf_counter() - t
-        from services.cli.replay import publish_run
+        from services.replay.publish import publish_run
 
         out = publish_run(bus, reader.records(), speed=0, progress=False)
     return {"messages": n, "payload_mb": round(mb, 2), "file_mb": round(

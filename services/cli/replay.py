@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 
 from shared.config import ConfigError
 from shared.recording import RunFileError, RunReader
@@ -57,42 +56,8 @@ def _say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
-def publish_run(bus, records, speed: float = 1.0, progress: bool = True) -> dict:
-    """Publish each record's original bytes on its key, paced by its receive time."""
-    from tqdm import tqdm
-
-    if speed < 0:
-        raise ValueError("speed must be >= 0")
-    sent = skipped = 0
-    t0_rec = t0 = None
-    for r in tqdm(records, desc="replay", unit="msg", disable=not progress, file=sys.stderr):
-        if not _on_contract(r.key):
-            skipped += 1  # off-contract keys have no QoS to publish with
-            continue
-        if t0_rec is None:
-            t0_rec, t0 = r.log_time_ns, time.monotonic()
-        if speed > 0:
-            wait = t0 + (r.log_time_ns - t0_rec) / 1e9 / speed - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-        bus.publish(r.key, r.payload)
-        sent += 1
-    return {"sent": sent, "skipped": skipped,
-            "seconds": 0.0 if t0 is None else time.monotonic() - t0}
-
-
-def _on_contract(key: str) -> bool:
-    from shared.contract import keys as k
-
-    try:
-        k.parse(key)
-    except k.KeyExprError:
-        return False
-    return True
-
-
 def _bus_mode(args, reader) -> int:
-    from shared.bus.zbus import ZenohBus
+    from services.replay.publish import replay_on_bus
     from shared.config import ServiceConfig, load_config
 
     cfg = load_config(ServiceConfig, args.config, [s for s in args.sets
@@ -101,38 +66,23 @@ def _bus_mode(args, reader) -> int:
     if args.connect:
         cfg.bus.connect = list(args.connect)
     cfg.bus.cfg += list(args.cfg)
-    run_keys = {r.key for r in reader.records(args.keys or None) if _on_contract(r.key)}
-    with ZenohBus.open(cfg.bus) as bus:
-        unmatched = bus.wait_matching(sorted(run_keys), args.wait)
-        if unmatched:
-            _say(f"replay: no subscriber after {args.wait} s for: {', '.join(sorted(unmatched))}")
-        out = publish_run(bus, reader.records(args.keys or None), args.speed)
+    out = replay_on_bus(reader, cfg.bus, args.keys or None, args.wait, args.speed)
+    if out["unmatched"]:
+        _say(f"replay: no subscriber after {args.wait} s for: {', '.join(out['unmatched'])}")
     _say(f"replay: published {out['sent']} messages in {out['seconds']:.2f} s"
          + (f" ({out['skipped']} off-contract skipped)" if out["skipped"] else ""))
     return 0
 
 
 def _evaluate(args, reader) -> int:
-    from services.replay.evaluate import closed_loop, offline
-    from services.replay.run import load_episodes, load_model, replay_config
+    from services.replay.evaluate import evaluate_run
 
-    records = reader.read_all()
-    cfg = replay_config(reader.meta, args.config, args.sets)
-    episodes, bad = load_episodes(records)
-    recorded_ids = {r.decode().model_id for r in records
-                    if r.message_type == "Decision"} - {""}
-    params, source = load_model(cfg, reader.models, args.model, recorded_ids)
-    fn = offline if args.mode == "offline" else closed_loop
-    report = fn(episodes, params, cfg, f"{params.model_id} ({source})")
-    if bad:
-        report.notes.append(f"{bad} recorded message(s) did not decode and were ignored")
-    if reader.truncated:
-        report.notes.append(reader.truncated)
+    report = evaluate_run(reader, args.mode, args.config, args.sets, args.model)
     for line in report.lines():
         print(line)
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({**report.__dict__, "ok": report.ok}, fh, indent=2, default=str)
+            json.dump(report.to_json(), fh, indent=2, default=str)
     return 0 if report.ok else 1
 
 

@@ -38,6 +38,9 @@ class Report:
     def ok(self) -> bool:
         return not self.differences and not self.divergences
 
+    def to_json(self) -> dict:
+        return {**self.__dict__, "ok": self.ok}
+
     def lines(self) -> list[str]:
         out = [f"{self.mode}: {self.episodes} episode(s), {self.decisions} decision(s) "
                f"compared, {self.same} identical; model {self.model}"]
@@ -171,4 +174,27 @@ def closed_loop(episodes, params, cfg, model_name: str = "") -> Report:
         except Divergence as e:
             report.divergences.append(dict(episode=ep.episode, step=step + 1, what=str(e)))
     report.notes += [f"borrowed {b}" for b in dict.fromkeys(world.borrowed)]
+    return report
+
+
+def evaluate_run(reader, mode: str, config_file: str | None, sets: list[str],
+                 model_arg: str | None) -> Report:
+    """Offline (``mode="offline"``) or closed-loop re-evaluation of the run `reader` reads,
+    with the run's configuration < `config_file` < `sets` and the model ``load_model`` picks."""
+    from services.replay.run import load_episodes, load_model, replay_config
+
+    if mode not in ("offline", "closed-loop"):
+        raise ValueError(f"mode: offline or closed-loop, got {mode!r}")
+    records = reader.read_all()
+    cfg = replay_config(reader.meta, config_file, sets)
+    episodes, bad = load_episodes(records)
+    recorded_ids = {r.decode().model_id for r in records
+                    if r.message_type == "Decision"} - {""}
+    params, source = load_model(cfg, reader.models, model_arg, recorded_ids)
+    fn = offline if mode == "offline" else closed_loop
+    report = fn(episodes, params, cfg, f"{params.model_id} ({source})")
+    if bad:
+        report.notes.append(f"{bad} recorded message(s) did not decode and were ignored")
+    if reader.truncated:
+        report.notes.append(reader.truncated)
     return report
