@@ -1,0 +1,121 @@
+"""The demo's steps: a trained model (cached under a key of the training settings), the
+launch of a spec with the demo's overrides, and the run of every episode until the sim driver
+reports it is done."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_SPEC = REPO / "deploy" / "local.toml"
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    world: str = "mujoco"
+    data: str = ""
+    seed: int = 0
+    trials: int = 3
+    iters: int = 150
+    chains: int = 4
+
+
+@dataclass(frozen=True)
+class EpisodeSettings:
+    objects: tuple[str, ...] = ()  # () = every object of the test split
+    policy: str = "greedy"
+    stop_threshold: float = 0.1
+    samples: int = 1000
+    episode_seed: int = 0
+
+
+def cached_model(train_settings: TrainSettings, cache: Path, retrain: bool = False) -> Path:
+    """The model directory of `train_settings` under `cache`, trained first if absent."""
+    from services.cli.train import train
+    from shared.agentconfig import PARAMS_FILE, WorldConfig
+
+    t = train_settings
+    key = {"world": t.world, "data": t.data, "seed": t.seed, "trials": t.trials,
+           "iters": t.iters, "chains": t.chains, "format": 1}
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+    out = Path(cache) / f"model-{t.world}-{digest}"
+    if (out / PARAMS_FILE).is_file() and (out / "train.json").is_file() and not retrain:
+        print(f"demo: reusing the cached model {out}", file=sys.stderr)
+        return out
+    print(f"demo: training a model on the {t.world} world -> {out}", file=sys.stderr)
+    train(out, WorldConfig(kind=t.world, data=t.data), t.seed, t.trials, t.iters, t.chains)
+    return out
+
+
+def overrides(t: TrainSettings, e: EpisodeSettings, model: Path,
+              spec_services: list[str]) -> list[str]:
+    """The ``--set`` overrides the demo gives every process of the spec."""
+    wait = [s for s in spec_services if s not in ("router", "simdriver")] + ["observer"]
+    sets = [f"model.dir={model.resolve()}", f'world.kind="{t.world}"', 'world.split=""',
+            f"episode.seed={e.episode_seed}", f"inference.n_samples={e.samples}",
+            f'planner.policy="{e.policy}"', f"planner.stop_threshold={e.stop_threshold}",
+            "episode.wait_for=" + json.dumps(wait)]
+    if t.data:
+        sets.append(f"world.data={t.data}")
+    if e.objects:
+        sets.append("episode.objects=" + json.dumps(list(e.objects)))
+    return sets
+
+
+def run_demo(t: TrainSettings, e: EpisodeSettings, spec_path: str | Path, cache: Path,
+             retrain: bool = False, timeout_s: float = 600.0) -> int:
+    """Train or reuse the model, launch the spec, run the episodes, print the report; the exit
+    code (0: every episode ended)."""
+    from services.demo.view import Collector, print_report
+    from services.launcher import Launcher, LaunchError, load_spec
+    from shared.bus.zbus import ZenohBus
+    from shared.config import ConfigError
+
+    t0 = time.perf_counter()
+    model = cached_model(t, cache, retrain)
+    t_model = time.perf_counter() - t0
+    meta = json.loads((model / "train.json").read_text())
+    try:
+        spec = load_spec(spec_path)
+        spec = load_spec(spec_path, overrides(t, e, model, [p.service for p in spec.processes]))
+    except ConfigError as err:
+        print(f"demo: {err}", file=sys.stderr)
+        return 2
+    run_id = time.strftime("demo_%Y%m%dt%H%M%Sz", time.gmtime())
+    os.environ["SAGURI_RUN_ID"] = run_id  # recorder/viewer name their files after it
+    launcher = Launcher(spec)
+    stop = threading.Event()
+    collector = None
+    try:
+        launcher.start(stop)
+        t_launch = time.perf_counter() - t0 - t_model
+        supervisor = threading.Thread(target=launcher.supervise, args=(stop,), daemon=True)
+        supervisor.start()
+        with ZenohBus.open(launcher.bus_cfg) as bus:
+            collector = Collector(bus, spec.robot)
+            ok = collector.wait(timeout_s)
+        t_run = time.perf_counter() - t0 - t_model - t_launch
+    except LaunchError as err:
+        print(f"demo: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        stop.set()
+        launcher.stop()
+    if collector is None or not collector.episodes:
+        print("demo: no episode ran", file=sys.stderr)
+        return 1
+    print_report(collector, meta, timings={"model": t_model, "launch": t_launch,
+                                           "episodes": t_run,
+                                           "total": time.perf_counter() - t0})
+    for f in sorted(Path("runs").glob(f"{run_id}.*")):
+        print(f"run file: {f}")
+    return 0 if ok else 1
