@@ -1,5 +1,5 @@
 """Offline and closed-loop re-evaluation of a recorded run, with the pure step functions of
-``shared.model.episode`` (the ones the inference and planner services call).
+``shared.model.planner`` (the ones the inference and planner services call).
 
 - offline: each step of each episode is re-decided from the recorded bags observed so far
   (the recorded history is followed even where a decision differs), so every differing
@@ -18,7 +18,7 @@ import numpy as np
 from services.replay.world import Divergence, RecordedWorld
 from shared.agentconfig import planner_limits
 from shared.contract.actions import action_map, durations_by_modality, initial_modalities
-from shared.model.episode import EpisodePlanner, recognize_step, remaining_step
+from shared.model.planner import EpisodePlanner, recognize_step, remaining_step
 
 BELIEF_ATOL = 1e-12
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.model.episode import recognize_step
+from shared.model.planner import recognize_step
 
 
 def warm_up(params, gains: bool = False) -> None:

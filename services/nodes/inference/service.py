@@ -15,8 +15,8 @@ from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
 from shared.contract.actions import action_map, initial_modalities
 from shared.contract.model_check import model_reply
-from shared.model.episode import recognize_step
 from shared.model.params import ModelParams
+from shared.model.planner import recognize_step
 from shared.model.warmup import warm_up
 
 log = logging.getLogger("saguri.inference")

@@ -1,7 +1,7 @@
 """Pure per-episode accumulation of bags and the recognition schedule of the inference service.
 
 Step 0 is recognised once every initial modality has arrived; every later step as soon as its
-one bag arrives. Recognition is ``shared.model.episode.recognize_step`` with the episode's
+one bag arrives. Recognition is ``shared.model.planner.recognize_step`` with the episode's
 seed and the step, exactly as ``run_episode`` does.
 """
 
@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from shared.model.episode import recognize_step
+from shared.model.planner import recognize_step
 
 
 @dataclass

@@ -1,5 +1,5 @@
 """The planner's pure logic: live decisions (one ``EpisodePlanner`` per episode) and answers to
-remote plan queries. Both call ``shared.model.episode``'s step functions with the episode seed
+remote plan queries. Both call ``shared.model.planner``'s step functions with the episode seed
 and the step, so a decision over the bus equals ``run_episode``'s.
 
 A plan query is answered as the decision of step ``s = max(1, header.step)`` of an episode
@@ -18,8 +18,8 @@ from dataclasses import dataclass
 from shared.contract import ContractError
 from shared.contract import messages as m
 from shared.contract.actions import action_map, durations_by_modality, initial_modalities
-from shared.model.episode import POLICIES, EpisodePlanner, recognize_step, remaining_step
 from shared.model.infogain import GainEstimate
+from shared.model.planner import POLICIES, EpisodePlanner, recognize_step, remaining_step
 
 MAX_SAMPLES = 20_000  # IG costs O(K^2 V): bound what a query may ask for
 MAX_PARTICLES = 20_000

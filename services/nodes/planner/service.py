@@ -19,8 +19,8 @@ from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
 from shared.contract.actions import action_map, durations_by_modality
 from shared.contract.model_check import model_params
-from shared.model.episode import POLICIES
 from shared.model.params import ModelParams
+from shared.model.planner import POLICIES
 from shared.model.warmup import warm_up
 
 log = logging.getLogger("saguri.planner")
