@@ -5,8 +5,11 @@ tomotopy.HDPModel on the same corpus (synthetic: 63 objects x 20 modalities x 20
 and the paper's real data when present; for tomotopy the modalities share one vocabulary),
 recognition of one object against tomotopy's `infer`, information-gain time per modality at
 K = 100 / 1000 / 10000 particles (20 categories, 25 bins), and one 20-modality greedy step,
-each on numba's threads (``NUMBA_NUM_THREADS``, default all cores: the IG kernels run parallel
-over particles) and on one thread. Every number is the median of `--runs` (>= 5) runs.
+each with the default kernel-thread policy (as many threads as cores are free,
+``shared.model.cores``), on all of numba's threads and on one thread, in turn run by run
+(``services.bench.ig_timing``; ``--compare-threading`` repeats them under every threading layer
+and OpenMP wait policy). ``--load N`` runs N CPU-burning processes beside it all. Every number
+is the median of `--runs` (>= 5) runs; the JSON holds the load averages before and after.
 tomotopy is a benchmark-only extra.
 
 Same corpus: both samplers get the pseudo-features our sampler sees, i.e. every bag rescaled
@@ -31,6 +34,9 @@ import time
 
 import numpy as np
 
+from services.bench.ig_timing import compare_threading, ig_numbers
+from services.bench.load import add_load_argument, check_load, cpu_load, load_average
+
 HELP = "MHDP Gibbs / recognition / information-gain timings vs tomotopy HDP (single thread)"
 WEIGHTS_EXP1 = {"v": 170, "as": 170, "ah": 170, "h": 50}
 
@@ -42,6 +48,10 @@ def add_arguments(p) -> None:
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
     p.add_argument("--only", choices=["ig"], default=None,
                    help="run only these measurements (ig: IG and greedy step)")
+    p.add_argument("--compare-threading", action="store_true",
+                   help="also time IG and the greedy step under every threading layer and "
+                        "OpenMP wait policy, one process each")
+    add_load_argument(p)
 
 
 def _median(fn, runs: int) -> float:
@@ -132,49 +142,22 @@ def _recognition_vs_infer_ms(params, obs, model, doc, runs, iters=100, **kw):
     return 1000 * statistics.median(ours), 1000 * statistics.median(theirs)
 
 
-def _ig_numbers(runs):
-    """IG ms per modality by K and one 20-modality greedy step, on numba's threads and on one
-    thread: {"ig_ms", "greedy_step_ms_20", "ig_threads", "ig_ms_1_thread", ...}."""
-    import numba
-
-    from shared.model.infogain import information_gain, information_gains
-    from shared.model.params import ModelParams
-    rng = np.random.default_rng(1)
-    n_cat, vocab, n_mod = 20, 25, 20
-    mods = tuple(f"m{m:02d}" for m in range(n_mod))
-    phi = tuple(np.vstack([rng.dirichlet(np.full(vocab, 0.3), n_cat), np.full(vocab, 1 / vocab)])
-                for _ in mods)
-    beta = np.append(rng.dirichlet(np.ones(n_cat)) * 0.99, 0.01)
-    params = ModelParams(mods, phi, beta, 1.0, np.full(n_mod, 200.0), np.full(n_mod, 200))
-    parts = {k: rng.dirichlet(np.full(n_cat + 1, 0.3), size=k) for k in (100, 1000, 10000)}
-    threads = numba.get_num_threads()
-    # a call takes milliseconds and the machine's noise is ~10 %: more runs, a steadier median
-    ig_runs, step_runs = max(runs, 21), max(runs, 11)
-    out = {"ig_threads": threads, "ig_runs": ig_runs, "greedy_step_runs": step_runs}
-    try:
-        for t, suffix in ((threads, ""), (1, "_1_thread")):
-            numba.set_num_threads(t)
-            ig_ms = {}
-            for k, p in parts.items():
-                information_gain(p, phi[0], 200, seed=0)
-                ig_ms[str(k)] = 1000 * _median(
-                    lambda i, p=p: information_gain(p, phi[i % n_mod], 200, seed=i),
-                    ig_runs if k <= 1000 else runs)
-            p = parts[1000]
-            information_gains(p, params, mods, seed=0)
-            out["ig_ms" + suffix] = ig_ms
-            out["greedy_step_ms_20" + suffix] = 1000 * _median(
-                lambda i, p=p: information_gains(p, params, mods, seed=i), step_runs)
-    finally:
-        numba.set_num_threads(threads)
-    return out
-
-
 def run(args) -> int:
-    from shared.data.dataset import default_data_dir, load_dataset
     runs, iters = max(int(args.runs), 5), max(int(args.iters), 2)
-    if getattr(args, "only", None) == "ig":
-        return _report({"runs": runs, **_ig_numbers(runs)}, args.out)
+    n_load = check_load(getattr(args, "load", 0))
+    res: dict = {"load": n_load, "load_average_before": load_average()}
+    with cpu_load(n_load):
+        if getattr(args, "only", None) != "ig":
+            res |= _core_numbers(args, runs, iters)
+        res |= {"runs": runs, **ig_numbers(runs)}
+        if getattr(args, "compare_threading", False):
+            res["threading_configurations"] = compare_threading(runs)
+    res["load_average_after"] = load_average()
+    return _report(res, args.out)
+
+
+def _core_numbers(args, runs: int, iters: int) -> dict:
+    from shared.data.dataset import default_data_dir, load_dataset
     X = synthetic_corpus()
     docs = _docs(X)
     res: dict = {"runs": runs, "sweeps_per_run": iters, "threads": 1,
@@ -216,8 +199,7 @@ def run(args) -> int:
         res["real_data"] = real
     except (OSError, ValueError) as exc:
         res["real_data"] = f"skipped: {exc}"
-    res.update(_ig_numbers(runs))
-    return _report(res, args.out)
+    return res
 
 
 def _report(res: dict, out: str | None) -> int:

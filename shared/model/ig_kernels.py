@@ -56,7 +56,7 @@ def log_transposed(p):
 
 _U24 = np.float32(2.0 ** -24)
 _S40 = np.uint64(40)
-_EDGE_COUNT_MAX_BINS = 64  # up to this codebook size, count per edge; above, a guide table
+EDGE_COUNT_MAX_BINS = 64  # up to this codebook size, count per edge; above, a guide table
 _PARTICLE_BLOCK = 64  # particles per parallel task
 
 
@@ -81,7 +81,7 @@ def _particle_counts(c, u, guide, out):
     """out = the bins of the uniforms u under the cdf row c (out zeroed by the caller)."""
     v_count = c.shape[0]
     n = u.shape[0]
-    if v_count <= _EDGE_COUNT_MAX_BINS:
+    if v_count <= EDGE_COUNT_MAX_BINS:
         # four edges per pass over u: four independent sums (one edge at a time is bound by
         # its single sum's add latency; this takes 0.6 of its time at 25 bins, 200 features)
         edges = v_count - 1

@@ -40,7 +40,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shared.model.ig_kernels import eq3_terms, log_transposed, mixture_counts
+from shared.model.cores import kernel_threads
+from shared.model.ig_kernels import (EDGE_COUNT_MAX_BINS, eq3_terms, log_transposed,
+                                     mixture_counts)
 from shared.model.ig_kernels import mixture as _mixture
 from shared.model.seeds import derive_seed
 
@@ -124,6 +126,12 @@ def _distinct(particles: np.ndarray):
     return uniq, own.astype(np.int64), np.log(mult).astype(np.float32)
 
 
+def _draw_work(k: int, n_cols: int, v: int, n: int) -> int:
+    """Inner-loop operations of ``mixture_counts``: the mixtures, then the counts (per edge
+    for small codebooks, through a guide table for large ones)."""
+    return k * (v * n_cols + (v * n if v <= EDGE_COUNT_MAX_BINS else n + 2 * v))
+
+
 def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
                 seed: int, distinct=None) -> GainEstimate:
     """Eq. (3) for the joint observation of `phis` (modality i uses uniform slot i)."""
@@ -132,16 +140,23 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     if len(uniq) == 1:
         return GainEstimate(0.0, 0.0)  # one state: nothing to learn (exactly, not up to rounding)
     counts, logps = [], []
+    n_cols = particles.shape[1]
     for slot, (phi, n) in enumerate(zip(phis, ns, strict=True)):
         # all particles distinct: the log table comes with the draw, in the same pass
-        lp = np.empty((phi.shape[1], k) if uniq is particles else (0, 0), dtype=np.float32)
-        counts.append(mixture_counts(particles, phi, _stream_base(seed, slot), n, lp))
-        logps.append(lp if uniq is particles else log_transposed(_mixture(uniq, phi)))
+        v = phi.shape[1]
+        lp = np.empty((v, k) if uniq is particles else (0, 0), dtype=np.float32)
+        with kernel_threads(_draw_work(k, n_cols, v, n)):
+            counts.append(mixture_counts(particles, phi, _stream_base(seed, slot), n, lp))
+        if uniq is not particles:
+            with kernel_threads(len(uniq) * v * n_cols):
+                lp = log_transposed(_mixture(uniq, phi))
+        logps.append(lp)
     # log-likelihoods add over modalities: stack the codebooks of a joint observation
     c = counts[0] if len(counts) == 1 else np.hstack(counts)
     lp = logps[0] if len(logps) == 1 else np.vstack(logps)
     terms = np.empty(k)
-    eq3_terms(c, lp, log_mult, own, math.log(k), terms)
+    with kernel_threads(k * lp.shape[0] * lp.shape[1]):
+        eq3_terms(c, lp, log_mult, own, math.log(k), terms)
     stderr = float(terms.std(ddof=1) / math.sqrt(k)) if k > 1 else float("inf")
     return GainEstimate(float(terms.mean()), stderr)
 

@@ -7,6 +7,11 @@ from here, which first points numba's cache at a directory named by a hash of ev
 of this package: an edit anywhere recompiles once, an unchanged tree reuses its cache. The root
 is ``NUMBA_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/saguri/numba`` (``~/.cache``), else, where
 neither is writable, the temporary directory.
+
+It also sets ``OMP_WAIT_POLICY=passive`` (unless set) before numba loads its OpenMP threading
+layer: idle OpenMP threads then sleep instead of spinning, and a spinning thread on a shared
+core takes the time of the thread that the parallel region waits for (measured in
+``saguri bench model --load 2``; README, Benchmarks).
 """
 
 from __future__ import annotations
@@ -16,8 +21,10 @@ import os
 import tempfile
 from pathlib import Path
 
-import numba
-from numba import njit, prange
+os.environ.setdefault("OMP_WAIT_POLICY", "passive")  # before numba loads libgomp
+
+import numba  # noqa: E402
+from numba import njit, prange  # noqa: E402
 
 __all__ = ["njit", "prange", "source_hash", "cache_dir"]
 
