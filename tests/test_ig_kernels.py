@@ -132,20 +132,31 @@ def test_eq3_kernel_matches_float64(k, d, v, n):
     assert out == pytest.approx(ref, abs=2e-5 * max(1, n / 100))  # float32 sums of n terms
 
 
-def test_results_do_not_depend_on_the_thread_count():
+@pytest.mark.parametrize("v", [30, 90])  # per-edge counts and the guide table
+def test_results_do_not_depend_on_the_thread_count(v):
     import numba
 
-    from shared.model.infogain import information_gain
+    from shared.model import cores
+    from shared.model.infogain import information_gain, set_information_gain
+    from shared.model.params import ModelParams
 
     rng = np.random.default_rng(5)
     parts = rng.dirichlet(np.full(6, 0.3), size=333)  # not a multiple of any block size
-    phi = rng.dirichlet(np.full(30, 0.3), size=6)
-    before = numba.get_num_threads()
+    repeated = parts[rng.integers(0, 40, 333)]  # the distinct-particle path
+    phi = rng.dirichlet(np.full(v, 0.3), size=6)
+    params = ModelParams(("a", "b"), (phi, phi[::-1].copy()), np.full(6, 1 / 6), 1.0,
+                         np.full(2, 120.0), np.full(2, 120))
+    before, policy = numba.get_num_threads(), cores.set_policy("all")
     try:
         values = []
-        for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
+        n_max = numba.config.NUMBA_NUM_THREADS
+        for threads in sorted({1, min(2, n_max), n_max}):
             numba.set_num_threads(threads)
-            values.append(information_gain(parts, phi, 120, seed=9))
+            values.append([information_gain(p, phi, 120, seed=9) for p in (parts, repeated)]
+                          + [set_information_gain(repeated, params, ["a", "b"], seed=9)])
     finally:
         numba.set_num_threads(before)
+        cores.set_policy(policy)
+    assert len(values) > 1 or numba.config.NUMBA_NUM_THREADS == 1
     assert all(v == values[0] for v in values)
+    assert values[0][0].value > 0.01  # a real estimate, not the one-state shortcut

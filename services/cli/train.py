@@ -44,6 +44,7 @@ def train(out: Path, world: WorldConfig, seed: int = 0, trials: int = 2, iters: 
     from shared.model.metrics import adjusted_rand_index
     from shared.model.mhdp import MHDP
     from shared.model.seeds import derive_seed
+    from shared.model.warmup import warm_up
     from sim.worlds import make_world
 
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
@@ -96,6 +97,9 @@ def train(out: Path, world: WorldConfig, seed: int = 0, trials: int = 2, iters: 
             "training_ari": round(float(adjusted_rand_index(labels, model.labels_)), 4),
             "category_groups": groups, "group_names": {str(k): v for k, v in lw.names.items()},
             "collect_s": round(t_collect, 2), "total_s": round(time.perf_counter() - t0, 2)}
+    t1 = time.perf_counter()
+    warm_up(model.params_, gains=True)  # fills numba's cache before any service starts
+    meta["compile_ahead_s"] = round(time.perf_counter() - t1, 2)
     (out / "train.json").write_text(json.dumps(meta, indent=2) + "\n")
     close = getattr(w, "close", None)
     if close:

@@ -80,27 +80,31 @@ def _machine_busy_s() -> float | None:
 
 
 class FreeCores:
-    """Cores left free by the other processes, averaged over the last window."""
+    """Cores left free by the other processes, averaged over the last window. The clocks are
+    parameters (machine busy seconds, this process's CPU seconds, wall seconds) for tests."""
 
-    def __init__(self, window_s: float = WINDOW_S):
+    def __init__(self, window_s: float = WINDOW_S, n_cpus: int | None = None,
+                 machine_busy=_machine_busy_s, own_cpu=time.process_time, wall=time.monotonic):
         self.window_s = window_s
-        self.n_cpus = _cpu_count()
-        self._last = None  # (wall, machine busy, own cpu)
-        self.free = float(self.n_cpus)
+        self.n_cpus = n_cpus or _cpu_count()
+        self._clocks = machine_busy, own_cpu, wall
+        busy = machine_busy()
+        # (wall, machine busy, own cpu) at the start of the window
+        self._last = None if busy is None else (wall(), busy, own_cpu())
+        self.free = float(self.n_cpus)  # until a first window is seen
 
     def estimate(self) -> float:
-        now = time.monotonic()
+        machine_busy, own_cpu, wall = self._clocks
+        now = wall()
         last = self._last
         if last is not None and now - last[0] < self.window_s:
             return self.free
-        busy = _machine_busy_s()
-        own = time.process_time()
+        busy = machine_busy()
         if busy is None:
-            return self.free  # no /proc: keep the optimistic default
-        self._last = (now, busy, own)
+            return self.free  # no /proc/stat: all cores, as plain numba would
+        self._last = (now, busy, own_cpu())
         if last is not None:
-            wall = now - last[0]
-            others = max(0.0, (busy - last[1]) - (own - last[2])) / wall
+            others = max(0.0, (busy - last[1]) - (self._last[2] - last[2])) / (now - last[0])
             self.free = min(float(self.n_cpus), max(0.0, self.n_cpus - others))
         return self.free
 

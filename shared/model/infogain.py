@@ -41,8 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.model.cores import kernel_threads
-from shared.model.ig_kernels import (EDGE_COUNT_MAX_BINS, eq3_terms, log_transposed,
-                                     mixture_counts)
+from shared.model.ig_kernels import EDGE_COUNT_MAX_BINS, eq3_terms, log_transposed, mixture_counts
 from shared.model.ig_kernels import mixture as _mixture
 from shared.model.seeds import derive_seed
 
@@ -70,7 +69,9 @@ def check_stochastic(name: str, a, ndim: int = 2) -> np.ndarray:
     if np.any(np.abs(sums - 1.0) > _ROW_TOL):
         bad = int(np.argmax(np.abs(sums - 1.0)))
         raise ValueError(f"{name} rows must sum to 1 (row {bad} sums to {sums.flat[bad]!r})")
-    return arr
+    # numba compiles the kernels once more for read-only arrays (those decoded from a message
+    # are): a copy keeps every call on the kernels compiled ahead (``compile_ahead``)
+    return arr if arr.flags.writeable and arr.flags.c_contiguous else np.array(arr, order="C")
 
 
 def check_n_features(name: str, n) -> int:
@@ -230,3 +231,18 @@ def remaining_divergence(belief, params, seed: int,
         raise ValueError(f"observed contains unknown modalities {sorted(unknown)}")
     rest = [m for m in params.modalities if m not in obs]
     return set_information_gain(belief, params, rest, seed)
+
+
+def compile_ahead() -> None:
+    """Compile (or load from numba's cache) every kernel an estimate can take, on the array
+    types live calls pass: all-distinct and repeated particles, one modality and a joint set,
+    small and large codebooks. A service calls it before it declares itself ready, so that
+    its first decision costs what the others do."""
+    rng = np.random.default_rng(0)
+    phis = [rng.dirichlet(np.ones(v), size=3) for v in (4, EDGE_COUNT_MAX_BINS + 1)]
+    distinct = rng.dirichlet(np.ones(3), size=6)
+    repeated = distinct[[0, 0, 0, 0, 1, 1]]
+    for parts in (distinct, repeated):
+        for phi in phis:
+            _joint_gain(parts, [phi], [5], 0)
+        _joint_gain(parts, phis, [5, 5], 0)

@@ -1,5 +1,8 @@
-"""Compile the numba kernels a service uses before it declares itself ready, so the first real
-belief or decision does not pay the compilation (seconds) inside an episode."""
+"""Compile ahead: load (or compile into numba's on-disk cache) every kernel a live decision
+runs, so that no belief or decision pays the compilation (seconds) inside an episode.
+``saguri train`` calls it once the model is saved (a fresh checkout's cache is then filled
+before any service starts); the inference and planner services call it before they declare
+their liveliness token, so that ready means ready to decide."""
 
 from __future__ import annotations
 
@@ -9,15 +12,13 @@ from shared.model.planner import recognize_step
 
 
 def warm_up(params, gains: bool = False) -> None:
-    """Run one tiny recognition (and, with ``gains``, information gains for one and for
-    several candidates: the two take different kernels) on ``params``."""
+    """Run one tiny recognition on ``params`` and, with ``gains``, every information-gain
+    kernel variant (``infogain.compile_ahead``: distinct and repeated particles, one modality
+    and a joint set, small and large codebooks)."""
     p = params
     bag = np.ones(p.phi[0].shape[1], np.int64)
-    belief = recognize_step(p, {p.modalities[0]: bag}, 0, 0, 8)
-    if not gains:
-        return
-    from shared.model.infogain import information_gains
+    recognize_step(p, {p.modalities[0]: bag}, 0, 0, 8)
+    if gains:
+        from shared.model.infogain import compile_ahead
 
-    information_gains(belief, p, p.modalities[1:2] or p.modalities[:1], 0)
-    if len(p.modalities) > 2:
-        information_gains(belief, p, p.modalities[1:], 0)
+        compile_ahead()
