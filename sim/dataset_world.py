@@ -2,11 +2,12 @@
 
 `DatasetWorld(dataset, split)` returns, for action a on object "objectJJ", the recorded counts
 of a's modality: `RawObservation.data == {"counts": (V_m,) int64}`. Split "training" reads
-`dataset.training` row JJ-1, split "test" reads `dataset.test`. Actions are named after the
-paper (look -> v, grasp -> h, hit -> ah, shake -> as) when the dataset's modalities are a
-subset of the paper's; otherwise (e.g. synthetic modalities "m01".."m20") each action is named
-after its modality. Durations default to `DEFAULT_DURATIONS` (look 2 s, grasp 3 s, hit 1.5 s,
-shake 4 s) and 1 s for non-paper actions; pass `durations` to change them.
+`dataset.training` row JJ-1, split "test" reads `dataset.test`. Actions are the registered
+sensing actions (``shared.contract.actions``) of the dataset's modalities when every modality
+has one (the paper's data: look -> v, grasp -> h, hit -> ah, shake -> as); otherwise (e.g.
+synthetic modalities "m01".."m20") each action is named after its modality. Durations default
+to the registered ones and to 1 s for actions named after their modality; pass `durations` to
+change them.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from sim.world import DEFAULT_DURATIONS, PAPER_ACTION_MODALITY, RawObservation, WorldError
+from shared.contract.actions import ACTIONS, action_map
+from sim.world import RawObservation, WorldError, check_action
 
 DEFAULT_OTHER_DURATION = 1.0
 
@@ -39,17 +41,15 @@ class DatasetWorld:
         self.name = f"dataset:{dataset.root.name}:{split}"
         self.split = split
         self._bags = {m: np.asarray(bags[m], dtype=np.int64) for m in dataset.modalities}
-        modality_action = {m: a for a, m in PAPER_ACTION_MODALITY.items()}
-        paper = all(m in modality_action for m in dataset.modalities)
-        self.action_modality = {(modality_action[m] if paper else m): m
-                                for m in dataset.modalities}
+        self.action_modality = action_map(dataset.modalities)
         self.actions = tuple(self.action_modality)
         durations = dict(durations or {})
         unknown = sorted(set(durations) - set(self.actions))
         if unknown:
             raise WorldError(f"durations given for unknown action(s) {', '.join(unknown)}")
         self.action_duration = {
-            a: float(durations.get(a, DEFAULT_DURATIONS.get(a, DEFAULT_OTHER_DURATION)))
+            a: float(durations[a] if a in durations else
+                     ACTIONS[a].duration_s if a in ACTIONS else DEFAULT_OTHER_DURATION)
             for a in self.actions}
         for a, d in self.action_duration.items():
             if not np.isfinite(d) or d <= 0:
@@ -67,10 +67,7 @@ class DatasetWorld:
                 rng: np.random.Generator | None = None) -> RawObservation:
         if object_id not in self._index:
             raise WorldError(f"unknown object {object_id!r} in world {self.name!r}")
-        if action not in self.action_modality:
-            raise WorldError(f"unknown action {action!r} for world {self.name!r}; "
-                             f"known: {', '.join(self.actions)}")
-        modality = self.action_modality[action]
+        modality = check_action(self, action)
         counts = self._bags[modality][self._index[object_id]].copy()
         return RawObservation(object_id=object_id, action=action, modality=modality,
                               duration_s=self.action_duration[action], data={"counts": counts})

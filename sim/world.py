@@ -6,8 +6,8 @@ simulated seconds (the cost a planner charges). `perform` never keeps hidden sta
 calls: all randomness comes from the generator passed in, so the same generator state gives
 the same observation.
 
-Modalities of the paper's data: "v" vision (look), "h" haptic (grasp), "ah" sound while
-hitting (hit), "as" sound while shaking (shake).
+Actions, their modalities and default durations come from the table of sensing actions
+(``shared.contract.actions``).
 """
 
 from __future__ import annotations
@@ -17,10 +17,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from shared.contract.actions import DEFAULT_DURATIONS, PAPER_ACTION_MODALITY
-
-__all__ = ["DEFAULT_DURATIONS", "PAPER_ACTION_MODALITY", "RawObservation", "World",
-           "WorldError", "check_action"]
+__all__ = ["RawObservation", "World", "WorldError", "check_action"]
 
 
 class WorldError(ValueError):

@@ -17,7 +17,7 @@ N_SAMPLES = 300  # posterior samples in tests (fast, still a stable IG ranking)
 
 @pytest.fixture(scope="session")
 def model_dir(tmp_path_factory, exp1_dir) -> Path:
-    from services.cli.train import train
+    from sim.training import train
 
     out = tmp_path_factory.mktemp("model")
     train(out, WorldConfig(kind="dataset", data=str(exp1_dir)), seed=0, iters=60, chains=1,

@@ -152,12 +152,12 @@ def _throughput(bus, world, clients: int, seconds: float) -> dict:
 
 
 def run(args) -> int:
-    from services.cli.train import train
     from services.launcher import Launcher, load_spec
     from shared.agentconfig import WorldConfig
     from shared.bus.zbus import ZenohBus
     from shared.config import BusConfig
     from sim.dataset_world import DatasetWorld
+    from sim.training import train
 
     tmp = Path(tempfile.mkdtemp(prefix="saguri-bench-"))
     model = Path(args.model) if args.model else tmp / "model"

@@ -197,7 +197,7 @@ def run(args) -> int:
             if not args.skip_loop:
                 model = Path(args.model) if args.model else tmp / "model"
                 if not args.model:
-                    from services.cli.train import train
+                    from sim.training import train
 
                     train(model, WorldConfig(kind="dataset"), seed=0, iters=60, chains=1,
                           progress=False)

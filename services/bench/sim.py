@@ -48,7 +48,7 @@ def run(args) -> int:
         worst = max(per_object, key=per_object.get)
         result["worst_object_ms"][action] = [worst, round(per_object[worst], 2)]
     cbs = fit_codebooks([(o.modality, o.data) for o in samples], seed=0)
-    for modality in ("v", "as", "ah", "h"):
+    for modality in world.action_modality.values():
         obs = [o for o in samples if o.modality == modality]
         result["feature_ms"][modality] = round(_median_ms(
             lambda i, obs=obs, m=modality: extract(m, obs[i % len(obs)].data, cbs), runs), 3)

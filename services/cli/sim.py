@@ -19,8 +19,9 @@ def register(sub) -> None:
     p.add_argument("--trials", type=int, default=3,
                    help="observations per action summed into each training row (default 3)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--sizes", default="v=25,as=25,ah=25,h=5",
-                   help="codebook sizes per modality (default: the paper's 25/25/25/5)")
+    p.add_argument("--sizes", default=None,
+                   help="codebook sizes per modality, e.g. v=25,as=25,ah=25,h=5 (default: each "
+                   "modality's registered size, the paper's 25/25/25/5)")
     p.set_defaults(func=_collect)
     a = sim_sub.add_parser("analyse", help="MHDP ARI (all modalities and each alone) and the "
                            "category pairs each modality separates, on a collected dataset")
@@ -32,8 +33,8 @@ def register(sub) -> None:
 
 
 def _collect(args) -> int:
-    from sim.collect import collect
-    sizes = modality_ints(args.sizes, "--sizes")
+    from sim.training import collect
+    sizes = None if args.sizes is None else modality_ints(args.sizes, "--sizes")
     meta = collect(args.out, trials=args.trials, seed=args.seed, sizes=sizes)
     print(json.dumps(meta, indent=2))
     return 0

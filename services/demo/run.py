@@ -38,8 +38,8 @@ class EpisodeSettings:
 
 def cached_model(train_settings: TrainSettings, cache: Path, retrain: bool = False) -> Path:
     """The model directory of `train_settings` under `cache`, trained first if absent."""
-    from services.cli.train import train
     from shared.agentconfig import PARAMS_FILE, WorldConfig
+    from sim.training import train
 
     t = train_settings
     key = {"world": t.world, "data": t.data, "seed": t.seed, "trials": t.trials,

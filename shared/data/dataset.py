@@ -50,7 +50,8 @@ def default_data_dir() -> Path:
     return Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mhdp-exp1"
 
 
-def _order(names: Sequence[str]) -> tuple[str, ...]:
+def modality_order(names: Sequence[str]) -> tuple[str, ...]:
+    """`names` in the dataset order: the paper's (v, as, ah, h), then the others sorted."""
     known = [m for m in PAPER_ORDER if m in names]
     return tuple(known + sorted(m for m in names if m not in PAPER_ORDER))
 
@@ -101,13 +102,13 @@ def load_dataset(root: str | os.PathLike, modalities: Sequence[str] | None = Non
     if not found:
         raise DatasetError(f"{train_dir}: no <modality>data.csv files")
     if modalities is None:
-        mods = _order(found)
+        mods = modality_order(found)
     else:
         mods = tuple(modalities)
         unknown = [m for m in mods if m not in found]
         if unknown or not mods or len(set(mods)) != len(mods):
-            raise DatasetError(
-                f"{root}: modalities {list(mods)} invalid; available: {list(_order(found))}")
+            raise DatasetError(f"{root}: modalities {list(mods)} invalid; available: "
+                               f"{list(modality_order(found))}")
     training: dict[str, np.ndarray] = {}
     n_objects = None
     for m in mods:

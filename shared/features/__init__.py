@@ -14,12 +14,18 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from shared.features.codebooks import DEFAULT_SIZES, Codebook, Codebooks, describe, fit_codebooks
+from shared.features.codebooks import (
+    Codebook,
+    Codebooks,
+    describe,
+    fit_codebooks,
+    register_descriptor,
+)
 from shared.features.errors import FeatureError
 from shared.features.kmeans import assign
 
-__all__ = ["DEFAULT_SIZES", "Codebook", "Codebooks", "FeatureError", "describe", "extract",
-           "fit_codebooks", "quantise"]
+__all__ = ["Codebook", "Codebooks", "FeatureError", "describe", "extract", "fit_codebooks",
+           "quantise", "register_descriptor"]
 
 
 def quantise(descriptors: np.ndarray, codebook: Codebook) -> np.ndarray:

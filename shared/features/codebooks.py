@@ -1,5 +1,8 @@
 """Codebooks: per modality a standardisation (mean, scale) and k-means centres.
 
+Each modality's descriptor registers here (``register_descriptor``) against the table of
+sensing actions (``shared.contract.actions``), which also gives its default codebook size.
+
 Saved with `shared.persist` (kind "codebooks", version 1): key "modalities" (M,) str, and for
 each modality m: "m.centers" (K, D), "m.mean" (D,), "m.scale" (D,) float64.
 """
@@ -8,28 +11,42 @@ from __future__ import annotations
 
 import os
 import zipfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 
+from shared.contract.actions import codebook_sizes, modality_action
 from shared.features import audio, haptic, vision
 from shared.features.errors import FeatureError
 from shared.features.kmeans import kmeans
 from shared.persist import ArraySpec, ModelFileError, load_arrays, save_arrays
 
 KIND, VERSION = "codebooks", 1
-#: The paper's codebook sizes: vision 25, shake sound 25, hit sound 25, haptic 5.
-DEFAULT_SIZES = {"v": 25, "as": 25, "ah": 25, "h": 5}
-DESCRIBE = {"v": vision.descriptors, "as": audio.descriptors, "ah": audio.descriptors,
-            "h": haptic.descriptors}
+Descriptor = Callable[[Mapping], np.ndarray]   # raw sensor data -> (n, D) descriptors
+#: modality -> its descriptor function.
+DESCRIPTORS: dict[str, Descriptor] = {}
+
+
+def register_descriptor(modality: str, fn: Descriptor) -> Descriptor:
+    """Register `fn` as the descriptor of a modality some registered action senses."""
+    if modality_action(modality) is None:
+        raise FeatureError(f"modality {modality!r} is sensed by no registered action")
+    DESCRIPTORS[modality] = fn
+    return fn
+
+
+for _modality, _fn in (("v", vision.descriptors), ("as", audio.descriptors),
+                       ("ah", audio.descriptors), ("h", haptic.descriptors)):
+    register_descriptor(_modality, _fn)
 
 
 def describe(modality: str, data) -> np.ndarray:
     try:
-        fn = DESCRIBE[modality]
+        fn = DESCRIPTORS[modality]
     except KeyError:
-        raise FeatureError(f"unknown modality {modality!r}; known: {', '.join(DESCRIBE)}") from None
+        raise FeatureError(f"unknown modality {modality!r}; known: "
+                           f"{', '.join(DESCRIPTORS)}") from None
     return fn(data)
 
 
@@ -78,11 +95,12 @@ class Codebooks(dict):
 def fit_codebooks(observations: Iterable[tuple[str, Mapping]], sizes: Mapping[str, int] | None
                   = None, seed: int = 0) -> Codebooks:
     """Fit one codebook per modality from (modality, raw data) pairs (e.g. RawObservation's
-    `.modality, .data`). Descriptors are standardised per dimension, then k-means clustered."""
-    sizes = dict(DEFAULT_SIZES if sizes is None else sizes)
+    `.modality, .data`), of `sizes` words (default: each observed modality's registered size).
+    Descriptors are standardised per dimension, then k-means clustered."""
     pools: dict[str, list[np.ndarray]] = {}
     for modality, data in observations:
         pools.setdefault(modality, []).append(describe(modality, data))
+    sizes = dict(codebook_sizes(pools) if sizes is None else sizes)
     missing = sorted(set(sizes) - set(pools))
     if missing:
         raise FeatureError(f"no observations for modality(ies) {', '.join(missing)}")

@@ -1,7 +1,9 @@
-"""The four sensing primitives on a per-object MuJoCo scene.
+"""The MuJoCo primitives of the sensing actions, on a per-object scene.
 
 `perform(scene, action, rng) -> RawObservation`; every call restarts the scene from its initial
-state with seeded jitter, so observations depend only on (object, action, rng state).
+state with seeded jitter, so observations depend only on (object, action, rng state). Each
+primitive registers with `@primitive(action)` against an entry of the table of sensing actions
+(``shared.contract.actions``), which gives its modality and duration.
 
 - look  (2.0 s: the rig visits 4 viewpoints, 0.5 s each): `images` (4, 64, 64, 3) uint8 RGB.
   Jitter: object position (+-4 mm) and yaw, camera position (+-1 cm), light intensity
@@ -18,15 +20,35 @@ state with seeded jitter, so observations depend only on (object, action, rng st
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
+from shared.contract.actions import ACTIONS
 from sim.mujoco import audio
 from sim.mujoco.scene import STRIKER_X0, grasp_height
 from sim.world import RawObservation
 
-DURATIONS = {"look": 2.0, "grasp": 3.0, "hit": 1.5, "shake": 4.0}
-MODALITY = {"look": "v", "grasp": "h", "hit": "ah", "shake": "as"}
+Primitive = Callable[..., dict[str, np.ndarray]]   # (scene, rng) -> sensor arrays
+#: action -> its MuJoCo primitive (what `MujocoWorld` can perform).
+PRIMITIVES: dict[str, Primitive] = {}
 N_HAPTIC = 100
+
+
+def primitive(action: str) -> Callable[[Primitive], Primitive]:
+    """Register the decorated function as the MuJoCo primitive of a registered action."""
+    if action not in ACTIONS:
+        raise ValueError(f"no sensing action {action!r} is registered "
+                         f"(registered: {', '.join(ACTIONS)})")
+
+    def register(fn: Primitive) -> Primitive:
+        PRIMITIVES[action] = fn
+        return fn
+    return register
+
+
+def duration(action: str) -> float:
+    return ACTIONS[action].duration_s
 
 
 def _reset(sc, rng: np.random.Generator) -> None:
@@ -74,6 +96,7 @@ def _events(series: np.ndarray, dt: float, threshold: float = 1e-6):
     return np.flatnonzero(start) * dt, impulses
 
 
+@primitive("look")
 def look(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     import mujoco
     _reset(sc, rng)
@@ -96,13 +119,14 @@ def look(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     return {"images": images}
 
 
+@primitive("grasp")
 def grasp(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     import mujoco
     _reset(sc, rng)
     m, d = sc.model, sc.data
     jitter = rng.uniform(-0.002, 0.002, size=3)
     d.mocap_pos[0] = np.array([0.0, 0.0, grasp_height(sc.spec)]) + jitter
-    n_steps = int(round(DURATIONS["grasp"] / m.opt.timestep))
+    n_steps = int(round(duration("grasp") / m.opt.timestep))
     every = n_steps // N_HAPTIC
     rec = np.empty((N_HAPTIC, 5))
     for k in range(n_steps):
@@ -135,6 +159,7 @@ def _sound(sc, forces: np.ndarray, n_samples: int, rng: np.random.Generator) -> 
     return audio.render(sources, n_samples, rng)
 
 
+@primitive("hit")
 def hit(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     import mujoco
     _reset(sc, rng)
@@ -142,7 +167,7 @@ def hit(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     gap = 0.012 + sc.spec.radius + rng.uniform(0.015, 0.025)
     d.qpos[sc.striker_q] = (d.qpos[sc.free_adr[0]] - gap) - STRIKER_X0
     d.qvel[sc.striker_v] = rng.uniform(0.9, 1.1)
-    n_steps = int(round(DURATIONS["hit"] / m.opt.timestep))
+    n_steps = int(round(duration("hit") / m.opt.timestep))
     series = np.zeros((n_steps, 3 * sc.n_sources))
     retracting = False
     for k in range(n_steps):
@@ -151,11 +176,12 @@ def hit(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
         if not retracting and k > 0 and series[k - 1, 0] != 0 and not np.any(series[k, :3]):
             d.qvel[sc.striker_v] = -0.5       # the striker pulls back after the impact
             retracting = True
-    n_samples = int(DURATIONS["hit"] * audio.SAMPLE_RATE)
+    n_samples = int(duration("hit") * audio.SAMPLE_RATE)
     return {"audio": _sound(sc, series, n_samples, rng),
             "sample_rate": np.array(audio.SAMPLE_RATE, dtype=np.int64)}
 
 
+@primitive("shake")
 def shake(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     import mujoco
     _reset(sc, rng)
@@ -163,7 +189,7 @@ def shake(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
     base = np.array([0.0, 0.0, grasp_height(sc.spec)]) + rng.uniform(-0.002, 0.002, size=3)
     d.mocap_pos[0] = base
     freq, amp = rng.uniform(3.2, 3.8), rng.uniform(0.027, 0.033)
-    n_steps = int(round(DURATIONS["shake"] / m.opt.timestep))
+    n_steps = int(round(duration("shake") / m.opt.timestep))
     t = np.arange(n_steps) * m.opt.timestep
     lift = 0.06 * (np.clip((t - 0.3) / 0.3, 0, 1) - np.clip((t - 3.6) / 0.3, 0, 1))
     osc = np.where((t >= 0.6) & (t < 3.6), amp * np.sin(2 * np.pi * freq * (t - 0.6)), 0.0)
@@ -182,15 +208,13 @@ def shake(sc, rng: np.random.Generator) -> dict[str, np.ndarray]:
         if listen:
             _impulses(sc, series, k)
     series[:, :3] = 0.0   # the striker is parked; only bells sound here
-    n_samples = int(DURATIONS["shake"] * audio.SAMPLE_RATE)
+    n_samples = int(duration("shake") * audio.SAMPLE_RATE)
     return {"audio": _sound(sc, series, n_samples, rng),
             "sample_rate": np.array(audio.SAMPLE_RATE, dtype=np.int64)}
 
 
-PRIMITIVES = {"look": look, "grasp": grasp, "hit": hit, "shake": shake}
-
-
 def perform(sc, action: str, rng: np.random.Generator) -> RawObservation:
     data = PRIMITIVES[action](sc, rng)
-    return RawObservation(object_id=sc.spec.object_id, action=action, modality=MODALITY[action],
-                          duration_s=DURATIONS[action], data=data)
+    entry = ACTIONS[action]
+    return RawObservation(object_id=sc.spec.object_id, action=action, modality=entry.modality,
+                          duration_s=entry.duration_s, data=data)

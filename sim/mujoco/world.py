@@ -3,7 +3,8 @@
 Splits: "training" and "test" hold the same 17 objects (a test observation is a second, freshly
 jittered observation of a training object, as in the paper); "novel" holds the 14 unseen
 instances. Object ids are "object01".."object17" and "novel01".."novel14".
-Shapes and units of each action's data: see `sim.mujoco.actions`.
+Its actions are the registered sensing actions that have a MuJoCo primitive; shapes and units
+of each action's data: see `sim.mujoco.actions`.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from sim.mujoco import (
 )
 from sim.mujoco.objects import BY_ID, SPLITS, ObjectSpec  # noqa: E402
 from sim.mujoco.scene import VIEWS, build_mjcf  # noqa: E402
-from sim.world import RawObservation, WorldError  # noqa: E402
+from sim.world import RawObservation, WorldError, check_action  # noqa: E402
 
 IMAGE_SIZE = 64
 
@@ -99,11 +100,12 @@ class MujocoWorld:
     """The simulated robot's world. Scenes are compiled lazily and cached per object."""
 
     name = "mujoco"
-    actions = ("look", "grasp", "hit", "shake")
-    action_modality = dict(_actions.MODALITY)
-    action_duration = dict(_actions.DURATIONS)
 
     def __init__(self) -> None:
+        entries = [a for a in _actions.ACTIONS.values() if a.name in _actions.PRIMITIVES]
+        self.actions = tuple(a.name for a in entries)
+        self.action_modality = {a.name: a.modality for a in entries}
+        self.action_duration = {a.name: a.duration_s for a in entries}
         self._scenes: dict[str, Scene] = {}
         self.backend = gl.BACKEND
 
@@ -125,9 +127,7 @@ class MujocoWorld:
 
     def perform(self, object_id: str, action: str,
                 rng: np.random.Generator) -> RawObservation:
-        if action not in self.action_modality:
-            raise WorldError(f"unknown action {action!r} for world 'mujoco'; "
-                             f"known: {', '.join(self.actions)}")
+        check_action(self, action)
         return _actions.perform(self.scene(object_id), action, rng)
 
     def close(self) -> None:
