@@ -176,7 +176,7 @@ def test_encode_refuses_unsupported_dtypes():
 
 
 def test_model_params_and_belief_travel_through_the_contract():
-    from shared.contract.model_check import model_params, model_reply
+    from shared.contract.convert import belief_state, model_params, model_reply, to_belief
     from shared.model import params as params_mod
 
     p = params_mod.ModelParams(modalities=("v", "h"),
@@ -192,6 +192,6 @@ def test_model_params_and_belief_travel_through_the_contract():
     b = params_mod.Belief(posterior=np.array([0.7, 0.3]), particles=np.array([[0.6, 0.4]]),
                           observed=("v",))
     state = decode(encode(m.BeliefMsg(header=m.header("r1", "x"), model_id=p.model_id,
-                                      belief=m.BeliefState.from_belief(b))), m.BeliefMsg).belief
-    assert state.to_belief().observed == ("v",)
-    assert np.array_equal(state.to_belief().particles, b.particles)
+                                      belief=belief_state(b))), m.BeliefMsg).belief
+    assert to_belief(state).observed == ("v",)
+    assert np.array_equal(to_belief(state).particles, b.particles)

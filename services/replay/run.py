@@ -89,7 +89,7 @@ def load_model(cfg: AgentConfig, models: dict[str, bytes], model_arg: str | None
     """The model a replay uses: ``--model`` (a params file or a `saguri train` directory),
     else the configured model file if it is the recorded one, else the model attached to
     the run. Raises ConfigError if there is none."""
-    from shared.contract.model_check import model_params
+    from shared.contract.convert import model_params
     from shared.model.params import ModelParams
 
     if model_arg:

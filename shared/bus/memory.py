@@ -1,7 +1,7 @@
 """``MemoryBus``: the bus interface in one process, for fast unit tests of services.
 
-Same semantics as ``ZenohBus`` where services can tell: key-expression matching (zenoh's own
-``KeyExpr``), a query with no queryable fails at once, a query waits for every matched
+Same semantics as ``ZenohBus`` where services can tell: key-expression matching (zenoh's, as
+``keys.intersects``), a query with no queryable fails at once, a query waits for every matched
 queryable to drop it or for its timeout, liveliness tokens appear and vanish. Callbacks run
 on the publishing thread (a service's callbacks only enqueue, so that is safe).
 """
@@ -12,13 +12,8 @@ import threading
 import time
 from collections.abc import Callable
 
-import zenoh
-
 from shared.bus.base import QueryError
-
-
-def _match(a: str, b: str) -> bool:
-    return zenoh.KeyExpr(a).intersects(zenoh.KeyExpr(b))
+from shared.contract.keys import intersects
 
 
 class _Handle:
@@ -90,7 +85,7 @@ class MemoryBus:
     def publish(self, key: str, payload: bytes) -> None:
         with self._lock:
             self.published.append((key, payload))
-            targets = [cb for expr, cb in self._subs if _match(expr, key)]
+            targets = [cb for expr, cb in self._subs if intersects(expr, key)]
         for cb in targets:
             cb(key, payload)
 
@@ -107,7 +102,7 @@ class MemoryBus:
     def query(self, key: str, payload: bytes, timeout: float) -> list[bytes]:
         if not timeout or timeout <= 0:
             raise ValueError("every query needs a positive timeout")
-        targets = [(k, cb) for k, cb in self._queryables if _match(k, key)]
+        targets = [(k, cb) for k, cb in self._queryables if intersects(k, key)]
         if not targets:
             raise QueryError(f"{key}: no queryable answered (nothing serves this key; "
                              "is its service running?) after 0 ms", "unavailable")
@@ -138,19 +133,19 @@ class MemoryBus:
 
     def _notify(self, key: str, alive: bool) -> None:
         for expr, cb in list(self._watchers):
-            if _match(expr, key):
+            if intersects(expr, key):
                 cb(key, alive)
 
     def watch_alive(self, key_expr: str, callback):
         item = (key_expr, callback)
         self._watchers.append(item)
         for key in list(self._tokens):
-            if _match(key_expr, key):
+            if intersects(key_expr, key):
                 callback(key, True)
         return _Handle(self._watchers, item)
 
     def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
-        return sorted(k for k in self._tokens if _match(key_expr, k))
+        return sorted(k for k in self._tokens if intersects(key_expr, k))
 
     def close(self) -> None:
         self._subs.clear()

@@ -6,10 +6,15 @@ misread new messages. Every chunk we build is lowercase snake_case.
 
 ``KEYS`` is the single table of keys: the bus takes each key's QoS from it, and the README's key
 table is rendered from it (``render_key_table``) and checked by a test.
+
+``intersects(a, b)`` is zenoh's key-expression intersection for the expressions the project
+uses (chunks, ``*``, ``**``, verbatim ``@`` chunks), so the in-memory bus and the run reader
+match keys as the router does without importing zenoh.
 """
 
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass
 
@@ -35,6 +40,50 @@ def chunk(value: str, what: str) -> str:
     if not isinstance(value, str) or not _CHUNK.match(value):
         raise KeyExprError(f"{what} {value!r} is not a lowercase snake_case key chunk")
     return value
+
+
+def key_chunks(expr: str) -> tuple[str, ...]:
+    """The chunks of a key expression in zenoh's canon form; KeyExprError naming what is wrong
+    (sub-chunk wildcards ``$*`` are refused: no key of the contract uses them)."""
+    if not isinstance(expr, str) or not expr:
+        raise KeyExprError(f"key expression {expr!r} is empty")
+    parts = tuple(expr.split("/"))
+    for i, c in enumerate(parts):
+        if not c:
+            raise KeyExprError(f"key expression {expr!r} has an empty chunk (a leading, "
+                               "trailing or doubled '/')")
+        if "#" in c or "?" in c:
+            raise KeyExprError(f"key expression {expr!r}: '#' and '?' are forbidden")
+        if "$" in c:
+            raise KeyExprError(f"key expression {expr!r}: sub-chunk wildcards ($*) are not "
+                               "supported")
+        if "*" in c and c not in ("*", "**"):
+            raise KeyExprError(f"key expression {expr!r}: '*' and '**' must be whole chunks")
+        if c == "**" and i + 1 < len(parts) and parts[i + 1] in ("*", "**"):
+            raise KeyExprError(f"key expression {expr!r} is not in canon form ('**/{parts[i + 1]}' "
+                               f"must be written '{'*/**' if parts[i + 1] == '*' else '**'}')")
+    return parts
+
+
+@functools.lru_cache(maxsize=4096)
+def intersects(a: str, b: str) -> bool:
+    """Whether some key matches both key expressions: ``*`` is one chunk, ``**`` any number
+    (none included), and neither stands for a verbatim chunk (one starting with ``@``)."""
+    x, y = key_chunks(a), key_chunks(b)
+
+    @functools.cache
+    def meet(i: int, j: int) -> bool:
+        if i < len(x) and x[i] == "**":
+            return meet(i + 1, j) or (j < len(y) and y[j][0] != "@" and meet(i, j + 1))
+        if j < len(y) and y[j] == "**":
+            return meet(i, j + 1) or (i < len(x) and x[i][0] != "@" and meet(i + 1, j))
+        if i == len(x) or j == len(y):
+            return i == len(x) and j == len(y)
+        p, q = x[i], y[j]
+        same = p == q or (p == "*" and q[0] != "@") or (q == "*" and p[0] != "@")
+        return same and meet(i + 1, j + 1)
+
+    return meet(0, 0)
 
 
 def _key(robot: str, *chunks: str) -> str:

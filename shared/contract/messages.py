@@ -17,6 +17,7 @@ import numpy as np
 from shared.contract import validate as v
 from shared.contract.errors import ContractError
 from shared.contract.keys import chunk
+from shared.contract.model_check import check_model_reply
 
 SCHEMA_VERSION = 1
 
@@ -157,17 +158,6 @@ class BeliefState(msgspec.Struct, kw_only=True):
         if len(set(self.observed)) != len(self.observed):
             raise ContractError("observed", "lists a modality twice")
 
-    @classmethod
-    def from_belief(cls, belief) -> BeliefState:
-        return cls(observed=list(belief.observed), posterior=belief.posterior,
-                   particles=belief.particles)
-
-    def to_belief(self):
-        from shared.model.params import Belief
-
-        return Belief(posterior=self.posterior, particles=self.particles,
-                      observed=tuple(self.observed))
-
 
 class BeliefMsg(Message, tag="belief"):
     belief: BeliefState
@@ -293,11 +283,8 @@ class ModelReply(_Reply, tag="model_reply"):
     action_modality: dict[str, str] = {}
 
     def __post_init__(self):
-        if self.error is not None:
-            return
-        from shared.contract.model_check import check_model_reply
-
-        check_model_reply(self)
+        if self.error is None:
+            check_model_reply(self)
 
 
 MESSAGE_TYPES: dict[str, type[Message]] = {
@@ -305,4 +292,3 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
     for cls in (EpisodeEvent, RawSensing, Features, BeliefMsg, Decision, Status, PlanQuery,
                 PlanReply, PosteriorQuery, PosteriorReply, ModelQuery, ModelReply)
 }
-REPLY_TYPES = (PlanReply, PosteriorReply, ModelReply)

@@ -1,4 +1,4 @@
-"""Validation of ``ModelReply`` and conversion to/from ``shared.model.params.ModelParams``."""
+"""Validation of a successful ``ModelReply``: shapes and values of the model it carries."""
 
 from __future__ import annotations
 
@@ -36,23 +36,3 @@ def check_model_reply(msg) -> None:
     if msg.n_features.shape != (m,):
         raise ContractError("n_features", f"must have {m} entries")
 
-
-def model_reply(header, params, action_modality=None):
-    """A ``ModelReply`` carrying ``params`` (a ModelParams)."""
-    from shared.contract.messages import ModelReply
-
-    return ModelReply(header=header, model_id=params.model_id,
-                      modalities=list(params.modalities), phi=list(params.phi),
-                      beta=params.beta, lam=float(params.lam), weights=params.weights,
-                      n_features=params.n_features, action_modality=dict(action_modality or {}))
-
-
-def model_params(msg):
-    """The ModelParams a successful ``ModelReply`` carries."""
-    from shared.model.params import ModelParams
-
-    if msg.error is not None:
-        raise ContractError("error", f"model reply is an error: {msg.error.message}")
-    return ModelParams(modalities=tuple(msg.modalities), phi=tuple(msg.phi), beta=msg.beta,
-                       lam=msg.lam, weights=msg.weights, n_features=msg.n_features,
-                       model_id=msg.model_id)

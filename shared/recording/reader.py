@@ -25,6 +25,7 @@ from mcap.stream_reader import breakup_chunk
 
 from shared.contract import codec
 from shared.contract import messages as m
+from shared.contract.keys import intersects, key_chunks
 from shared.recording import format as f
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -265,10 +266,8 @@ class RunReader:
         """Every record in time order (optionally only on ``keys``: key expressions)."""
         match = None
         if keys is not None:
-            import zenoh
-
-            exprs = [zenoh.KeyExpr(k) for k in keys]
-            match = lambda key: any(e.intersects(zenoh.KeyExpr(key)) for e in exprs)  # noqa: E731
+            exprs = [k for k in keys if key_chunks(k)]   # a bad expression fails before reading
+            match = lambda key: any(intersects(e, key) for e in exprs)  # noqa: E731
         for x in self.files:
             for rec in x.records():
                 if match is None or match(rec.key):

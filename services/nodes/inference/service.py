@@ -14,7 +14,7 @@ from shared.bus.service import Service
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
 from shared.contract.actions import action_map, initial_modalities
-from shared.contract.model_check import model_reply
+from shared.contract.convert import belief_state, model_reply
 from shared.model.params import ModelParams
 from shared.model.planner import recognize_step
 from shared.model.warmup import warm_up
@@ -88,7 +88,7 @@ class InferenceService(Service):
         for step, belief in recognise_due(self.params, bags, due, n, self.kwargs):
             self.counters["beliefs"] += 1
             self.publish(keys.belief(self.robot), m.BeliefMsg(
-                header=self.header(bags.episode, step), belief=m.BeliefState.from_belief(belief),
+                header=self.header(bags.episode, step), belief=belief_state(belief),
                 model_id=self.model_id, object_id=bags.object_id))
 
     # -- queries -------------------------------------------------------------------------------
@@ -105,7 +105,7 @@ class InferenceService(Service):
                 raise ContractError("n_samples", f"{n} exceeds {MAX_SAMPLES}", "too_large")
             belief = recognize_step(self.params, q.observation, q.seed, q.header.step, n,
                                     recognize_kwargs=self.kwargs)
-        return m.PosteriorReply(header=self.header(), belief=m.BeliefState.from_belief(belief),
+        return m.PosteriorReply(header=self.header(), belief=belief_state(belief),
                                 model_id=self.model_id)
 
     def on_model(self, q: m.ModelQuery) -> m.ModelReply:

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from shared.contract import ContractError
 from shared.contract import messages as m
 from shared.contract.actions import action_map, durations_by_modality, initial_modalities
+from shared.contract.convert import to_belief
 from shared.model.infogain import GainEstimate
 from shared.model.planner import POLICIES, EpisodePlanner, recognize_step, remaining_step
 
@@ -105,7 +106,7 @@ def answer(params, q: m.PlanQuery, settings: Settings, action_modality: dict[str
             raise ContractError("belief.particles", f"{q.belief.particles.shape[0]} particles "
                                 f"exceed {MAX_PARTICLES}", "too_large")
         observed = [mod for mod in params.modalities if mod in q.belief.observed]
-        belief = q.belief.to_belief()
+        belief = to_belief(q.belief)
     if q.policy == "cost_aware" and durations is None:
         raise ContractError("policy", "cost_aware needs every action's duration; this planner "
                             "knows them only once an episode announces them", "missing")

@@ -18,7 +18,7 @@ from shared.config import ConfigError
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
 from shared.contract.actions import action_map, durations_by_modality
-from shared.contract.model_check import model_params
+from shared.contract.convert import model_params, to_belief
 from shared.model.params import ModelParams
 from shared.model.planner import POLICIES
 from shared.model.warmup import warm_up
@@ -100,7 +100,7 @@ class PlannerService(Service):
                         self.model_id)
             self.counters["model_mismatch"] += 1
             return
-        out = live.decide(msg.belief.to_belief(), step)
+        out = live.decide(to_belief(msg.belief), step)
         if out is None:
             self.counters["stale_beliefs"] += 1
             return
