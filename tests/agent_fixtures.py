@@ -68,8 +68,10 @@ AGENT = ("features", "inference", "planner", "simdriver")
 
 
 def write_spec(path: Path, endpoint: str, sets: list[str], robot: str,
-               processes=("router", *AGENT), listen: str | None = None) -> Path:
-    """A launch spec for a test deployment on `endpoint` (a free loopback port)."""
+               processes=("router", *AGENT), listen: str | None = None,
+               args: dict[str, list[str]] | None = None) -> Path:
+    """A launch spec for a test deployment on `endpoint` (a free loopback port); ``args``:
+    extra arguments of some processes (name -> list)."""
     lines = ["[launch]", f'robot = "{robot}"', f'connect = "{endpoint}"',
              "ready_timeout_s = 60", "grace_s = 5", "set = ["]
     lines += [f"  {s!r}," for s in sets] + ["]"]
@@ -81,6 +83,8 @@ def write_spec(path: Path, endpoint: str, sets: list[str], robot: str,
                       'service = "router"']
         else:
             lines.append(f'run = "{p}"')
+        if p in (args or {}):
+            lines.append("args = [" + ", ".join(f"{a!r}" for a in args[p]) + "]")
         lines.append('restart = "never"')
     path.write_text("\n".join(lines) + "\n")
     return path
@@ -144,12 +148,13 @@ class launch_agent:
     the real launcher; yields the router endpoint; stops everything on exit."""
 
     def __init__(self, tmp_dir: Path, sets: list[str], robot: str,
-                 processes=("router", "inference", "planner")):
+                 processes=("router", "inference", "planner"),
+                 args: dict[str, list[str]] | None = None):
         from bus_fixtures import free_port
 
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.path = write_spec(Path(tmp_dir) / "spec.toml", self.endpoint, sets, robot,
-                               processes)
+                               processes, args=args)
 
     def __enter__(self) -> str:
         from services.launcher import Launcher, load_spec

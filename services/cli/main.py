@@ -23,6 +23,9 @@ COMMAND_MODULES = [
     "services.cli.experiment",
     "services.cli.demo",
     "services.cli.replay",
+    "services.cli.introspect",
+    "services.cli.info",
+    "services.cli.query",
 ]
 
 
