@@ -36,9 +36,10 @@ def test_initial_modalities_name_an_unknown_action():
 def test_cost_aware_plan_query_without_known_durations_names_the_problem():
     import numpy as np
 
-    from services.nodes.planner.logic import Settings, answer
+    from services.nodes.planner.logic import answer
     from shared.contract import messages as m
     from shared.contract.actions import action_map
+    from shared.model.agent import PlannerSettings
     from shared.model.params import ModelParams
 
     p = ModelParams(modalities=("m1", "m2"), phi=(np.full((3, 4), 0.25), np.full((3, 2), 0.5)),
@@ -48,5 +49,5 @@ def test_cost_aware_plan_query_without_known_durations_names_the_problem():
     q = m.PlanQuery(header=m.header("r1", "t/q"), observation={"m1": np.ones(4, np.int64)},
                     policy="cost_aware", n_samples=4)
     with pytest.raises(ContractError, match="cost_aware needs every action's duration") as e:
-        answer(p, q, Settings(), am, durations_by_modality(am, None))
+        answer(p, q, PlannerSettings(), am, None)
     assert (e.value.field, e.value.code) == ("policy", "missing")

@@ -1,5 +1,5 @@
-"""Offline and closed-loop re-evaluation of a recorded run, with the pure step functions of
-``shared.model.planner`` (the ones the inference and planner services call).
+"""Offline and closed-loop re-evaluation of a recorded run, with the ``EpisodeAgent`` the
+planner service drives (recognising with the inference service's settings).
 
 - offline: each step of each episode is re-decided from the recorded bags observed so far
   (the recorded history is followed even where a decision differs), so every differing
@@ -16,9 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.replay.world import Divergence, RecordedWorld
-from shared.agentconfig import planner_limits
-from shared.contract.actions import action_map, durations_by_modality, initial_modalities
-from shared.model.planner import EpisodePlanner, recognize_step, remaining_step
+from shared.model.agent import AgentDecision, EpisodeAgent, PlannerSettings
 
 BELIEF_ATOL = 1e-12
 
@@ -52,56 +50,27 @@ class Report:
         return out
 
 
-class _Agent:
-    """The agent's per-episode computation (inference + planner) for one recorded episode."""
-
-    def __init__(self, params, cfg, ep):
-        self.params, self.cfg, self.ep = params, cfg, ep
-        self.am = action_map(params.modalities, ep.start.action_modality)
-        self.ma = {mod: a for a, mod in self.am.items()}
-        pc = cfg.planner
-        self.seed = ep.start.seed
-        self.initial = list(initial_modalities(self.am, ep.start.initial))
-        budget, stop_threshold, time_budget = planner_limits(pc)
-        durations = durations_by_modality(self.am, ep.start.action_duration,
-                                          pc.policy == "cost_aware" or time_budget is not None)
-        self.planner = EpisodePlanner(params, self.initial, pc.policy, self.seed, budget,
-                                      stop_threshold, durations, time_budget)
-        self.kwargs = {"n_burnin": cfg.inference.n_burnin}
-
-    def belief(self, observation, step):
-        return recognize_step(self.params, observation, self.seed, step,
-                              self.cfg.inference.n_samples, recognize_kwargs=self.kwargs)
-
-    def decide(self, belief, step):
-        rem = remaining_step(self.params, belief, self.seed, step, self.planner.observed)
-        d = self.planner.decide(belief, rem)
-        return (None if d.modality is None else self.ma[d.modality]), d.stopped, d, rem
-
-
-def _compare(report: Report, agent: _Agent, step: int, recorded, action, reason, d,
-             rem) -> bool:
+def _compare(report: Report, ep, d: AgentDecision, recorded) -> bool:
     """Compare one decision with the recorded one; True if identical."""
-    ep = agent.ep
     if recorded is None:
-        report.differences.append(dict(episode=ep.episode, step=step, what="decision",
-                                       recorded="(none)", replayed=action or f"stop {reason}"))
+        report.differences.append(dict(episode=ep.episode, step=d.step, what="decision",
+                                       recorded="(none)",
+                                       replayed=d.action or f"stop {d.stopped}"))
         return False
     report.decisions += 1
     diffs = []
-    rec_action = recorded.action
-    if rec_action != action:
-        diffs.append(("action", rec_action, action))
+    if recorded.action != d.action:
+        diffs.append(("action", recorded.action, d.action))
     gains = {a: g.value for a, g in recorded.gains.items()}
-    mine = {agent.ma[mod]: float(g.value) for mod, g in d.gains.items()}
+    mine = {a: float(g.value) for a, g in d.action_gains.items()}
     if gains != mine:
         diffs.append(("gains", gains, mine))
-    if recorded.remaining.value != float(rem.value):
-        diffs.append(("remaining divergence", recorded.remaining.value, float(rem.value)))
-    if action is None and recorded.action is None and recorded.reason != reason:
-        diffs.append(("stop reason", recorded.reason, reason))
+    if recorded.remaining.value != float(d.remaining.value):
+        diffs.append(("remaining divergence", recorded.remaining.value, float(d.remaining.value)))
+    if d.action is None and recorded.action is None and recorded.reason != d.stopped:
+        diffs.append(("stop reason", recorded.reason, d.stopped))
     for what, a, b in diffs:
-        report.differences.append(dict(episode=ep.episode, step=step, what=what,
+        report.differences.append(dict(episode=ep.episode, step=d.step, what=what,
                                        recorded=a, replayed=b))
     report.same += not diffs
     return not diffs
@@ -119,63 +88,66 @@ def _check_belief(report: Report, ep, step: int, belief) -> None:
                                        f"(max |diff| {diff:.3g})"))
 
 
+def _agent(params, cfg, ep) -> EpisodeAgent:
+    """The agent of a recorded episode, recognising as the inference service does."""
+    return EpisodeAgent.of_event(params, PlannerSettings.from_config(cfg, cfg.inference),
+                                 ep.start)
+
+
 def offline(episodes, params, cfg, model_name: str = "") -> Report:
     report = Report("offline", model_name, len(episodes))
     for ep in episodes.values():
-        agent = _Agent(params, cfg, ep)
+        agent = _agent(params, cfg, ep)
         bags = {mod: f.counts for mod, f in ep.features.get(0, {}).items()}
         missing = [mod for mod in agent.initial if mod not in bags]
         if missing:
             report.divergences.append(dict(episode=ep.episode, step=0, what=f"no recorded "
                                            f"bag for the initial modality {missing}"))
             continue
-        step = 0
         while True:
-            belief = agent.belief(bags, step)
-            _check_belief(report, ep, step, belief)
-            action, reason, d, rem = agent.decide(belief, step)
-            _compare(report, agent, step + 1, ep.decisions.get(step + 1), action, reason, d, rem)
-            rec = ep.decisions.get(step + 1)
+            belief = agent.recognize(bags)
+            _check_belief(report, ep, agent.steps_done, belief)
+            d = agent.decide(belief)
+            rec = ep.decisions.get(d.step)
+            _compare(report, ep, d, rec)
             if rec is None or rec.action is None:
                 break
-            nxt = ep.features.get(step + 1, {})
-            mod = agent.am.get(rec.action)
-            if mod not in nxt or mod in agent.planner.observed:
+            nxt = ep.features.get(d.step, {})
+            mod = agent.action_modality.get(rec.action)
+            if mod not in nxt or mod in agent.observed:
                 break  # the recording ends here (episode cut, or the cap of the sim driver)
-            agent.planner.record(mod)
+            agent.record(mod)  # the recorded history is followed, even where d differs
             bags[mod] = nxt[mod].counts
-            step += 1
     return report
 
 
 def closed_loop(episodes, params, cfg, model_name: str = "") -> Report:
     report = Report("closed-loop", model_name, len(episodes))
     world = RecordedWorld(episodes)
+    cap = cfg.episode.max_actions
     for ep in episodes.values():
-        agent = _Agent(params, cfg, ep)
+        agent = _agent(params, cfg, ep)
         world.prefer_episode = ep.episode
-        step, on_track = 0, True
+        on_track = True
         try:
-            bags = {agent.am[a]: world.bag(ep.object_id, a) for a in ep.start.initial}
+            bags = {agent.action_modality[a]: world.bag(ep.object_id, a)
+                    for a in ep.start.initial}
             while True:
-                belief = agent.belief(bags, step)
+                belief = agent.recognize(bags)
                 if on_track:
-                    _check_belief(report, ep, step, belief)
-                action, reason, d, rem = agent.decide(belief, step)
+                    _check_belief(report, ep, agent.steps_done, belief)
+                d = agent.decide(belief)
                 if on_track:
-                    on_track = _compare(report, agent, step + 1,
-                                        ep.decisions.get(step + 1), action, reason, d, rem)
-                cap = cfg.episode.max_actions
-                if action is None or (cap and agent.planner.n_steps >= cap):
+                    on_track = _compare(report, ep, d, ep.decisions.get(d.step))
+                if d.action is None or (cap and agent.steps_done >= cap):
                     break
-                bags[agent.am[action]] = world.bag(ep.object_id, action)
-                agent.planner.record(agent.am[action])
-                step += 1
+                bags[d.modality] = world.bag(ep.object_id, d.action)
+                agent.record(d.modality)
         except Divergence as e:
-            report.divergences.append(dict(episode=ep.episode, step=step + 1, what=str(e)))
+            report.divergences.append(dict(episode=ep.episode, step=agent.steps_done + 1,
+                                           what=str(e)))
     report.notes += [f"borrowed {b}" for b in dict.fromkeys(world.borrowed)]
     return report
-
 
 def evaluate_run(reader, mode: str, config_file: str | None, sets: list[str],
                  model_arg: str | None) -> Report:

@@ -3,17 +3,18 @@ modalities, then decides, observes and re-recognises with the functions of
 ``shared.model.planner`` (the seed scheme is described there) until a stopping condition.
 
 This is the reference a distributed agent must reproduce decision for decision; the per-step
-pieces (``recognize_step``, ``remaining_step``, ``EpisodePlanner.decide`` / ``record``) are
-what the agent's services call.
+loop is ``shared.model.agent.EpisodeAgent``'s, the one the planner service and replay drive.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
+from shared.model.agent import EpisodeAgent, PlannerSettings
 from shared.model.infogain import GainEstimate
 from shared.model.planner import (
     POLICIES,
@@ -63,7 +64,7 @@ class EpisodeTrace:
         return np.stack([self.initial_posterior, *(s.posterior for s in self.steps)])
 
 
-def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[str],
+def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[str], *,
                 policy: str | Sequence[str] = "greedy", seed: int = 0, n_samples: int = 1000,
                 budget: int | None = None, stop_threshold: float | None = None,
                 durations: Mapping[str, float] | None = None, time_budget: float | None = None,
@@ -76,34 +77,31 @@ def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[
     "cost_aware" and by `time_budget`. `recognize(params, observation, n_samples=, seed=, ...)`
     defaults to ``shared.model.recognition.recognize``.
     """
-    planner = EpisodePlanner(params, initial, policy, seed, budget, stop_threshold, durations,
-                             time_budget)
-    initial = planner.initial
-    track = track_remaining or stop_threshold is not None
-
-    def recog(obs, step):
-        return recognize_step(params, obs, seed, step, n_samples, recognize, recognize_kwargs)
-
-    def remaining(belief, observed, step):
-        return remaining_step(params, belief, seed, step, observed) if track else None
-
+    settings = PlannerSettings(policy, budget, stop_threshold, time_budget, n_samples,
+                               dict(recognize_kwargs or {}))
+    agent = EpisodeAgent(params, settings, seed=seed, initial=tuple(initial),
+                         durations=durations, recognize=recognize,
+                         track_remaining=track_remaining)
+    initial = agent.initial
     observation = {m: observe(m) for m in initial}
-    belief = recog(observation, 0)
+    belief = agent.recognize(observation)
     initial_posterior = belief.posterior
-    rem = initial_rem = remaining(belief, planner.observed, 0)
     steps: list[EpisodeStep] = []
+    taken = None  # the last step taken, until the next decision gives its remaining divergence
     while True:
-        decision = planner.decide(belief, rem)
+        decision = agent.decide(belief)
+        if taken is None:
+            initial_rem = decision.remaining
+        else:
+            steps.append(dataclasses.replace(taken, remaining_divergence=decision.remaining))
         if decision.modality is None:
-            stopped = decision.stopped
             break
-        step, chosen = decision.step, decision.modality
+        chosen = decision.modality
         observation[chosen] = observe(chosen)
-        planner.record(chosen)
-        belief = recog(observation, step)
-        rem = remaining(belief, planner.observed, step)
-        steps.append(EpisodeStep(step, chosen, decision.gains, belief.posterior,
-                                 decision.n_ig_evaluations, rem, planner.elapsed))
-    policy = planner.policy
+        agent.record(chosen)
+        belief = agent.recognize(observation)
+        taken = EpisodeStep(decision.step, chosen, decision.gains, belief.posterior,
+                            decision.n_ig_evaluations, None, agent.elapsed)
+    policy = agent.planner.policy
     return EpisodeTrace(policy if isinstance(policy, str) else "fixed", int(seed), initial,
-                        initial_posterior, initial_rem, tuple(steps), belief, stopped)
+                        initial_posterior, initial_rem, tuple(steps), belief, decision.stopped)

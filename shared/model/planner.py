@@ -84,10 +84,11 @@ class EpisodePlanner:
     same methods, so both take identical decisions for the same seed.
     """
 
-    def __init__(self, params, initial: Sequence[str], policy: str | Sequence[str] = "greedy",
-                 seed: int = 0, budget: int | None = None, stop_threshold: float | None = None,
+    def __init__(self, params, initial: Sequence[str], *,
+                 policy: str | Sequence[str] = "greedy", seed: int = 0,
+                 budget: int | None = None, stop_threshold: float | None = None,
                  durations: Mapping[str, float] | None = None,
-                 time_budget: float | None = None) -> None:
+                 time_budget: float | None = None, steps_done: int = 0) -> None:
         mods = tuple(params.modalities)
         initial = tuple(initial)
         unknown = [m for m in initial if m not in mods]
@@ -110,8 +111,10 @@ class EpisodePlanner:
         self.policy, self.seed, self.budget = policy, int(seed), budget
         self.stop_threshold, self.durations, self.time_budget = stop_threshold, durations, \
             time_budget
+        if isinstance(steps_done, bool) or not isinstance(steps_done, int) or steps_done < 0:
+            raise ValueError(f"steps_done must be an int >= 0, got {steps_done!r}")
         self.observed: list[str] = list(initial)
-        self.n_steps = 0
+        self.n_steps = steps_done  # decisions taken before; seeds derive from the step
         self.elapsed = 0.0
         self.lazy = LazyGreedy()
 

@@ -9,16 +9,17 @@ from __future__ import annotations
 import logging
 import time
 
-from services.nodes.planner.logic import LiveEpisode, Settings, answer
-from shared.agentconfig import AgentConfig, planner_limits
+from services.nodes.planner.logic import LiveEpisode, answer, gain, gains_by_action
+from shared.agentconfig import AgentConfig
 from shared.bus.base import QueryError
 from shared.bus.early import EarlyMessages
 from shared.bus.service import Service
 from shared.config import ConfigError
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
-from shared.contract.actions import action_map, durations_by_modality
+from shared.contract.actions import action_map
 from shared.contract.convert import model_params, to_belief
+from shared.model.agent import PlannerSettings
 from shared.model.params import ModelParams
 from shared.model.planner import POLICIES
 from shared.model.warmup import warm_up
@@ -39,8 +40,7 @@ class PlannerService(Service):
                               f"got {pc.policy!r}")
         self.params, given = self._load_model()
         self.model_id = self.params.model_id
-        self.settings = Settings(pc.policy, *planner_limits(pc), pc.n_samples,
-                                 {"n_burnin": pc.n_burnin})
+        self.settings = PlannerSettings.from_config(self.cfg)
         self._set_actions(given, None)
         self.episodes: dict[int, LiveEpisode] = {}
         self.early = EarlyMessages()  # beliefs that overtook their episode's start
@@ -75,7 +75,7 @@ class PlannerService(Service):
     def _set_actions(self, given, durations) -> None:
         p = self.params
         self.action_modality = action_map(p.modalities, given)
-        self.durations = durations_by_modality(self.action_modality, durations)
+        self.action_duration = dict(durations or {})
         self.known = Known.of_model(p, actions=self.action_modality)
 
     def on_episode(self, ev: m.EpisodeEvent, key: str) -> None:
@@ -104,15 +104,15 @@ class PlannerService(Service):
         if out is None:
             self.counters["stale_beliefs"] += 1
             return
-        d, action, gains, rem, ms = out
+        d, ms = out
         self.counters["decisions"] += 1
         self.publish(keys.decision(self.robot), m.Decision(
-            header=self.header(e, d.step), action=action, policy=self.settings.policy,
-            gains=gains, remaining=rem, n_evals=d.n_ig_evaluations, compute_ms=ms,
-            model_id=self.model_id, reason=d.stopped))
+            header=self.header(e, d.step), action=d.action, policy=self.settings.policy,
+            gains=gains_by_action(d), remaining=gain(d.remaining), n_evals=d.n_ig_evaluations,
+            compute_ms=ms, model_id=self.model_id, reason=d.stopped))
 
     def on_plan(self, q: m.PlanQuery) -> m.PlanReply:
         if q.model_id is not None and q.model_id != self.model_id:
             raise ContractError("model_id", f"this planner holds model {self.model_id}, not "
                                 f"{q.model_id}", "model_mismatch")
-        return answer(self.params, q, self.settings, self.action_modality, self.durations)
+        return answer(self.params, q, self.settings, self.action_modality, self.action_duration)
