@@ -18,6 +18,8 @@ a direct evaluation, so a seed gives the same chain as the plain sampler.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from shared.model.concentration import resample_gamma, resample_lambda
@@ -123,6 +125,18 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
         kd = k
     rs[0] = s
     return nact
+
+
+class Chain(NamedTuple):
+    """The best post-burn-in state of one Gibbs chain (``run_chain`` returns it as a tuple)."""
+
+    z: np.ndarray  # category slot of every feature ([] if the slots ran out)
+    beta_slots: np.ndarray
+    beta_u: float
+    lam: float
+    gamma: float
+    log_likelihood: float
+    trace: np.ndarray  # joint log-likelihood per sweep
 
 
 @njit(cache=True)

@@ -28,6 +28,7 @@ the same total, the smallest over modalities of the median bag size; "raw" sampl
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 from collections.abc import Mapping
@@ -35,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.model.gibbs import run_chain
+from shared.model.gibbs import Chain, run_chain
 from shared.model.params import PARAM_SPEC, ModelParams
 from shared.persist import ArraySpec, ModelFileError, load_arrays, save_arrays
 
@@ -95,7 +96,7 @@ class MHDP:
     """Multimodal HDP; `fit(X)` with X: {modality: (objects, bins) counts}. An all-zero row
     means the object lacks that modality."""
 
-    def __init__(self, modality_weights="auto", alpha=1.0, gamma=1.0, lam=1.0,
+    def __init__(self, *, modality_weights="auto", alpha=1.0, gamma=1.0, lam=1.0,
                  resample_concentrations=False, gamma_prior=(1.0, 1.0), lam_prior=(1.0, 1.0),
                  n_iter=200, n_burnin=100, n_chains=4, block_moves=True,
                  fold_minor_categories=True, random_state=None):
@@ -114,10 +115,9 @@ class MHDP:
         self.random_state = random_state
 
     def get_params(self) -> dict:
-        keys = ("modality_weights", "alpha", "gamma", "lam", "resample_concentrations",
-                "gamma_prior", "lam_prior", "n_iter", "n_burnin", "n_chains", "block_moves",
-                "fold_minor_categories", "random_state")
-        return {k: getattr(self, k) for k in keys}
+        """The constructor's parameters by name, read from its signature (as scikit-learn's)."""
+        names = inspect.signature(type(self).__init__).parameters
+        return {k: getattr(self, k) for k in names if k != "self"}
 
     # ---- validation ------------------------------------------------------------------
     def _validate(self, X):
@@ -202,17 +202,18 @@ class MHDP:
                                 float(self.lam), float(self.gamma),
                                 bool(self.resample_concentrations), prior,
                                 bool(self.block_moves))
-                if out[0].size:
+                chain = Chain(*out)
+                if chain.z.size:
                     break
                 kc *= 2
-            chains.append(out)
-        best = int(np.argmax([c[5] for c in chains]))
-        z, beta_slots, beta_u, lam, gamma, ll, _ = chains[best]
-        self.chain_log_likelihoods_ = np.array([c[5] for c in chains])
-        self.trace_ = np.stack([c[6] for c in chains])
-        self._set_state(mods, vsz, offsets, alpha, weights, n_features, tok_obj, tok_w, z,
-                        beta_slots, beta_u, lam, gamma, n_obj)
-        self.log_likelihood_ = float(ll)
+            chains.append(chain)
+        lls = [c.log_likelihood for c in chains]
+        c = chains[int(np.argmax(lls))]
+        self.chain_log_likelihoods_ = np.array(lls)
+        self.trace_ = np.stack([c.trace for c in chains])
+        self._set_state(mods, vsz, offsets, alpha, weights, n_features, tok_obj, tok_w, c.z,
+                        c.beta_slots, c.beta_u, c.lam, c.gamma, n_obj)
+        self.log_likelihood_ = float(c.log_likelihood)
         return self
 
     def _set_state(self, mods, vsz, offsets, alpha, weights, n_features, tok_obj, tok_w, z,
