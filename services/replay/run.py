@@ -73,7 +73,7 @@ def replay_config(meta: dict, config_file: str | None, sets: list[str]) -> Agent
         table = _merge(table, read_toml(config_file))
     known = {"bus", "model", "world", "episode", "inference", "planner"}
     table = {k: v for k, v in table.items() if k in known}
-    return load_config(AgentConfig, None, sets, table=table)
+    return load_config(AgentConfig, sets=sets, table=table)
 
 
 def _merge(a: dict, b: dict) -> dict:

@@ -45,7 +45,7 @@ class RecordedWorld:
                 for f in by_mod.values():
                     have = self.obs.setdefault(ep.object_id, {}).setdefault(f.action, [])
                     if not any(o.episode == ep.episode and o.step == step for o in have):
-                        have.append(_Obs(ep.episode, step, None, f.counts))
+                        have.append(_Obs(ep.episode, step, raw=None, counts=f.counts))
         self.actions = tuple(self.action_modality)
         self.prefer_episode: int | None = None
         self.borrowed: list[str] = []  # observations taken from another episode

@@ -124,7 +124,7 @@ class EpisodePlanner:
         return self.n_steps + 1
 
     def _stop(self, reason: str) -> StepDecision:
-        return StepDecision(self.step, None, {}, 0, reason)
+        return StepDecision(self.step, None, {}, 0, stopped=reason)
 
     def decide(self, belief, remaining: GainEstimate | None) -> StepDecision:
         """The next step's choice given the current belief and its remaining divergence."""
@@ -171,7 +171,7 @@ class EpisodePlanner:
             gains = {seq[0]: g for seq, g in memo.items() if len(seq) == 1}
             n_evals = len(memo)
             if not plan.order:
-                return StepDecision(step, None, gains, n_evals, "no_gain")
+                return StepDecision(step, None, gains, n_evals, stopped="no_gain")
             chosen = plan.order[0]
         else:
             chosen = cands[0]

@@ -41,7 +41,7 @@ class PlannerService(Service):
         self.params, given = self._load_model()
         self.model_id = self.params.model_id
         self.settings = PlannerSettings.from_config(self.cfg)
-        self._set_actions(given, None)
+        self._set_actions(given)
         self.episodes: dict[int, LiveEpisode] = {}
         self.early = EarlyMessages()  # beliefs that overtook their episode's start
         self.subscribe(keys.episode(self.robot), m.EpisodeEvent, self.on_episode)
@@ -72,7 +72,7 @@ class PlannerService(Service):
                     raise
                 time.sleep(0.2)
 
-    def _set_actions(self, given, durations) -> None:
+    def _set_actions(self, given, durations=None) -> None:
         p = self.params
         self.action_modality = action_map(p.modalities, given)
         self.action_duration = dict(durations or {})
