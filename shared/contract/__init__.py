@@ -1,4 +1,6 @@
-"""The message contract: keys (``keys``), typed messages (``messages``), wire codec (``codec``)."""
+"""The message contract: keys and key matching (``keys``), typed messages (``messages``), wire
+codec (``codec``), conversions to the model's types (``convert``), the sensing actions
+(``actions``)."""
 
 from shared.contract.codec import Known, decode, decode_any, encode
 from shared.contract.errors import ContractError

@@ -24,9 +24,9 @@ The two-category object is a mixture in its test draw only; in training it is a 
 type a (``confusing_in_training=False``, the default). Reason: a per-token 50/50 mixture has,
 per modality, the same likelihood as one category with the mixed word distribution, and the
 object-level Polya urn charges about n log 2 nats for splitting n features evenly between two
-categories, so a model trained on the mixture gives it a category of its own (observed with our
-MHDP: 0.95 of its mass on a dedicated category) and the "belongs to two known categories" test
-would be moot. With True, the training draw is the mixture too.
+categories, so a model trained on the mixture gives it a category of its own (most of its mass
+on a dedicated category) and the "belongs to two known categories" test would be moot. With
+True, the training draw is the mixture too.
 
 Everything is drawn from one numpy Generator seeded with `seed`: same seed, same data.
 """

@@ -264,13 +264,11 @@ class RunReader:
 
     def records(self, keys: Iterable[str] | None = None) -> Iterator[Record]:
         """Every record in time order (optionally only on ``keys``: key expressions)."""
-        match = None
-        if keys is not None:
-            exprs = [k for k in keys if key_chunks(k)]   # a bad expression fails before reading
-            match = lambda key: any(intersects(e, key) for e in exprs)  # noqa: E731
+        # a bad expression fails (KeyExprError naming it) before any record is read
+        exprs = None if keys is None else [k for k in keys if key_chunks(k)]
         for x in self.files:
             for rec in x.records():
-                if match is None or match(rec.key):
+                if exprs is None or any(intersects(e, rec.key) for e in exprs):
                     yield rec
 
     def read_all(self, keys: Iterable[str] | None = None) -> list[Record]:

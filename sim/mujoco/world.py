@@ -9,17 +9,14 @@ of each action's data: see `sim.mujoco.actions`.
 
 from __future__ import annotations
 
-import mujoco  # noqa: E402, I001
+import mujoco  # the package's __init__ (sim.mujoco.gl) has chosen the GL backend before this
 import numpy as np
 
-from sim.mujoco import actions as _actions  # noqa: E402
-from sim.mujoco import (
-    audio,  # noqa: E402
-    gl,  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
-)
-from sim.mujoco.objects import BY_ID, SPLITS, ObjectSpec  # noqa: E402
-from sim.mujoco.scene import VIEWS, build_mjcf  # noqa: E402
-from sim.world import RawObservation, WorldError, check_action  # noqa: E402
+from sim.mujoco import actions as _actions
+from sim.mujoco import audio, gl
+from sim.mujoco.objects import BY_ID, SPLITS, ObjectSpec
+from sim.mujoco.scene import VIEWS, build_mjcf
+from sim.world import RawObservation, WorldError, check_action
 
 IMAGE_SIZE = 64
 
