@@ -50,7 +50,8 @@ def cached_model(train_settings: TrainSettings, cache: Path, retrain: bool = Fal
         print(f"demo: reusing the cached model {out}", file=sys.stderr)
         return out
     print(f"demo: training a model on the {t.world} world -> {out}", file=sys.stderr)
-    train(out, WorldConfig(kind=t.world, data=t.data), t.seed, t.trials, t.iters, t.chains)
+    train(out, WorldConfig(kind=t.world, data=t.data), seed=t.seed, trials=t.trials,
+          iters=t.iters, chains=t.chains)
     return out
 
 

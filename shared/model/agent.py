@@ -126,7 +126,8 @@ class EpisodeAgent:
         """The belief of `observation` after step `step` (default: the current step)."""
         s = self.steps_done if step is None else step
         return recognize_step(self.params, observation, self.seed, s, self.settings.n_samples,
-                              self._recognize, self.settings.recognize_kwargs)
+                              recognize=self._recognize,
+                              recognize_kwargs=self.settings.recognize_kwargs)
 
     def decide(self, belief) -> AgentDecision:
         """The next step's decision given the belief after the current step (not recorded:

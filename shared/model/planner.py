@@ -51,7 +51,7 @@ def _check_policy(policy, modalities: tuple[str, ...], initial: Sequence[str]):
 
 
 def recognize_step(params, observation: Mapping[str, np.ndarray], seed: int, step: int,
-                   n_samples: int = 1000, recognize: Callable | None = None,
+                   n_samples: int = 1000, *, recognize: Callable | None = None,
                    recognize_kwargs: Mapping | None = None):
     """The belief after step `step` (0: the initial modalities) of the episode seeded `seed`."""
     if recognize is None:
