@@ -17,7 +17,7 @@ def available() -> list[str]:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("run", help="run one service (sim, features, inference, planner, ...)",
+    p = sub.add_parser("run", help="run one service (simdriver, features, inference, planner, ...)",
                        description="Run one service; its options follow its name "
                        "(`saguri run planner --help`).", add_help=True)
     p.add_argument("service", help=f"one of: {', '.join(available()) or '(none installed)'}")
