@@ -165,3 +165,18 @@ def test_info_refuses_a_file_that_is_not_a_run(tmp_path):
     bad.write_bytes(b"not an mcap file at all")
     out = saguri("info", str(bad))
     assert out.returncode == 2 and "not an MCAP file" in out.stderr
+
+
+def test_export_of_the_recorded_run_validates(stack, tmp_path):
+    from foxglove_check import read_validated
+
+    stack["agent"].__exit__(None, None, None)
+    out = tmp_path / "run.foxglove.mcap"
+    res = saguri("export", str(stack["run"]), "--to", "foxglove", str(out))
+    assert res.returncode == 0, res.stderr
+    topics = read_validated(out)
+    decisions = topics[f"/{ROBOT}/decision"]
+    assert [d["action"] for d in decisions] == [d.action or "stop" for d in stack["decisions"]]
+    beliefs = topics[f"/{ROBOT}/belief"]
+    assert beliefs and all(abs(sum(b["posterior"]) - 1) < 1e-6 for b in beliefs)
+    assert len(topics[f"/{ROBOT}/log"]) == len(decisions) + 2 * len(OBJECTS)

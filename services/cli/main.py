@@ -26,6 +26,7 @@ COMMAND_MODULES = [
     "services.cli.introspect",
     "services.cli.info",
     "services.cli.query",
+    "services.cli.export",
 ]
 
 

@@ -1,0 +1,1 @@
+"""Run files converted for other tools (Foxglove)."""
