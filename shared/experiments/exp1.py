@@ -1,4 +1,4 @@
-"""The paper's experiment 1 on its real data (method.md section 6).
+"""The paper's experiment 1 on its real data (shared/model/METHOD.md section 6).
 
 Train the MHDP on training/ (no labels), then for every test/ object: observe the initial
 modality (vision in the paper), and compare

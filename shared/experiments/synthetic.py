@@ -1,4 +1,4 @@
-"""The paper's experiment 2 on synthetic data (method.md section 6; generator in
+"""The paper's experiment 2 on synthetic data (shared/model/METHOD.md section 6; generator in
 shared.data.synthetic): 21 object types, 63 objects, 20 modalities, one test object that
 belongs to two categories at once.
 

@@ -1,6 +1,6 @@
 """Multimodal hierarchical Dirichlet process (MHDP) categorisation, scikit-learn style.
 
-Model (method.md section 2): beta ~ GEM(gamma); theta^m_k ~ Dir(alpha^m); pi_j ~ DP(lam, beta);
+Model (METHOD.md section 2): beta ~ GEM(gamma); theta^m_k ~ Dir(alpha^m); pi_j ~ DP(lam, beta);
 every feature of every modality of object j draws a category from pi_j and a word from
 theta^m_k. All modalities of an object share its category mixture: that is the coupling.
 

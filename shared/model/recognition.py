@@ -1,4 +1,4 @@
-"""Recognising a new object from the modalities observed so far (method.md section 3).
+"""Recognising a new object from the modalities observed so far (METHOD.md section 3).
 
 The trained model is frozen: phi (C categories + the new-category row) and beta are fixed.
 The object is a new restaurant holding only its observed features, each modality's bag

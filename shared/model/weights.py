@@ -1,4 +1,4 @@
-"""Label-free choice of the MHDP modality weights (pseudo-count totals, method.md section 2).
+"""Label-free choice of the MHDP modality weights (pseudo-count totals, METHOD.md section 2).
 
 Criterion: held-out cross-modal predictive log-likelihood. For weights w the MHDP is fitted on
 the training bags (no labels). For every held-out object (a second, unlabeled observation of
