@@ -226,3 +226,37 @@ def test_kernel_matches_float64_reference(repeat):
     parts = np.repeat(w, repeat, axis=0)
     got = information_gain(parts, phis[0], 7, seed=4).value
     assert got == pytest.approx(_reference(parts, phis[0], 7, 4), abs=2e-5)
+
+
+def test_beyond_the_cap_an_estimate_is_eq3_on_a_seeded_subsample():
+    from shared.model.infogain import capped
+
+    w, phis = _model(11, 50, 4, 6, 2)
+    parts = w[np.random.default_rng(3).integers(0, 50, 600)]
+    params = _params(phis, [30, 30])
+    sub = capped(parts, 7, 256)
+    assert sub.shape == (256, 4)
+    rows = {r.tobytes() for r in parts}
+    assert all(r.tobytes() in rows for r in sub)  # rows of the belief, not new ones
+    assert capped(parts, 7, 600) is parts and capped(parts, 7, 0) is parts
+    assert not np.array_equal(capped(parts, 8, 256), sub)  # the seed picks the subsample
+    got = information_gains(parts, params, ["m0", "m1"], seed=7, max_particles=256)
+    want = information_gains(sub, params, ["m0", "m1"], seed=7, max_particles=0)
+    assert got == want
+    assert set_information_gain(parts, params, ["m0", "m1"], 7, max_particles=256) == \
+        set_information_gain(sub, params, ["m0", "m1"], 7, max_particles=0)
+    assert got["m0"].value > 0.05
+
+
+def test_the_cap_keeps_common_random_numbers_across_candidates():
+    w, phis = _model(12, 3000, 4, 6, 1)
+    params = _params([phis[0], phis[0].copy()], [40, 40])
+    g = information_gains(w, params, ["m0", "m1"], seed=3, max_particles=500)
+    assert g["m0"] == g["m1"]
+
+
+@pytest.mark.parametrize("cap", [1, -1, 2.5, True, "10"])
+def test_a_bad_cap_is_refused_by_name(cap):
+    w, phis = _model(13, 10, 3, 4, 1)
+    with pytest.raises(ValueError, match="max_particles"):
+        information_gain(w, phis[0], 10, seed=0, max_particles=cap)

@@ -4,13 +4,16 @@ Starts router + inference + planner with the launcher on a free loopback port (m
 paper's data, trained once into a temp dir unless --model is given); the bench itself plays
 sim driver + features. Measures
 - decision latency in the live loop: ``Features`` published -> ``Decision`` received, over full
-  4-modality episodes (target <= 50 ms);
+  4-modality episodes: median, p90, p99, decisions/s, and the first decision after launch and
+  of each episode against the median (the services compile ahead: no warm-up here);
 - remote plan query round trip minus the planner's own compute (``compute_ms``; target <= 1 ms);
 - plan queries answered per second by 1 and by 2 planner instances serving the same key.
+``--load N`` runs N CPU-burning processes beside all the measurements (not the launch).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import queue
 import statistics
@@ -21,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.bench.load import add_load_argument, check_load, cpu_load, load_average
 from shared.bus.zconfig import free_loopback_port
 
 HELP = "live-loop decision latency, remote-query overhead, decisions/s with 1 and 2 planners"
@@ -35,6 +39,10 @@ def add_arguments(p) -> None:
     p.add_argument("--clients", type=int, default=4, help="concurrent query clients")
     p.add_argument("--samples", type=int, default=1000, help="posterior samples K")
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
+    p.add_argument("--robots", default="", metavar="R,...",
+                   help="instead: R simulated robots per run (e.g. 1,2,4,8) sharing a pool of "
+                        "1, then 2 planners; --seconds per run")
+    add_load_argument(p)
 
 
 def _spec(path: Path, endpoint: str, sets: list[str], names: list[str], router: bool) -> Path:
@@ -57,8 +65,9 @@ def _live_latency(bus, world, episodes: int) -> dict:
     decisions: queue.Queue = queue.Queue()
     sub = bus.subscribe(keys.decision(ROBOT), lambda k, p: decisions.put((time.perf_counter(),
                                                                           p)))
-    lat, compute = [], []
+    lat, compute, firsts = [], [], []
     ids = world.object_ids()
+    t_start = time.perf_counter()
     for e in range(1, episodes + 1):
         oid = ids[(e - 1) % len(ids)]
         h = m.header(ROBOT, "bench/loop", e, 0)
@@ -77,14 +86,23 @@ def _live_latency(bus, world, episodes: int) -> dict:
             t1, payload = decisions.get(timeout=30)
             d = decode(payload, m.Decision)
             lat.append((t1 - t0) * 1e3)
+            if step == 0:
+                firsts.append(lat[-1])
             compute.append(d.compute_ms)
             action, step = d.action, step + 1
         bus.publish(keys.episode(ROBOT), encode(m.EpisodeEvent(
             header=m.header(ROBOT, "bench/loop", e, step), event="end", object_id=oid,
             seed=e, world=world.name, reason="done")))
+    wall = time.perf_counter() - t_start
     sub.undeclare()
-    return {"decision_latency_ms_median": statistics.median(lat),
+    med = statistics.median(lat)
+    return {"decision_latency_ms_median": med,
             "decision_latency_ms_p90": float(np.percentile(lat, 90)),
+            "decision_latency_ms_p99": float(np.percentile(lat, 99)),
+            "decisions_per_s_live": len(lat) / wall,
+            "first_decision_ms": lat[0], "first_decision_vs_median": lat[0] / med,
+            "first_decision_of_episode_ms_max": max(firsts),
+            "first_decision_of_episode_vs_median": max(firsts) / med,
             "planner_compute_ms_median": statistics.median(compute), "n_decisions": len(lat)}
 
 
@@ -169,14 +187,19 @@ def run(args) -> int:
     endpoint = f"tcp/127.0.0.1:{free_loopback_port()}"
     sets = [f"model.dir={model}", f"inference.n_samples={args.samples}",
             f"planner.n_samples={args.samples}"]
+    if args.robots:
+        return _report(_fleet(args, tmp, endpoint, sets, world), args.out)
     first = Launcher(load_spec(_spec(tmp / "a.toml", endpoint, sets, ["inference", "planner"],
                                      True)))
-    second = None
-    result: dict = {"samples": args.samples, "clients": args.clients}
+    second, load = None, contextlib.ExitStack()
+    n_load = check_load(args.load)
+    result: dict = {"samples": args.samples, "clients": args.clients, "load": n_load,
+                    "load_average_before": load_average()}
     try:
         first.start(None)
+        load.enter_context(cpu_load(n_load))
         with ZenohBus.open(BusConfig(robot=ROBOT, connect=[endpoint])) as bus:
-            _overhead(bus, world, 10)  # warm up (numba caches, routes)
+            # no warm-up of our own: ready services must decide at once (first_decision_ms)
             result |= _live_latency(bus, world, args.episodes)
             result |= _overhead(bus, world, args.queries)
             n_cat = len(json.loads((model / "train.json").read_text())["category_groups"]) + 1
@@ -191,11 +214,48 @@ def run(args) -> int:
                    "decisions_per_s_2_planners": two["decisions_per_s"],
                    "replies_per_query_2_planners": two["replies_per_query"]}
     finally:
+        load.close()
         if second is not None:
             second.stop()
         first.stop()
+    result["load_average_after"] = load_average()
+    return _report(result, args.out)
+
+
+def _report(result: dict, out) -> int:
     print(json.dumps({k: round(v, 3) if isinstance(v, float) else v
                       for k, v in result.items()}, indent=2))
-    if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
+    if out:
+        Path(out).write_text(json.dumps(result, indent=2) + "\n")
     return 0
+
+
+def _fleet(args, tmp: Path, endpoint: str, sets: list[str], world) -> dict:
+    """R robots sharing a pool of 1, then 2 planners (services.bench.fleet)."""
+    from services.bench.fleet import PlannerCounters, measure, parse_robots
+    from services.launcher import Launcher, load_spec
+    from shared.bus.zbus import ZenohBus
+    from shared.config import BusConfig
+
+    counts = parse_robots(args.robots)
+    n_load = check_load(args.load)
+    result: dict = {"samples": args.samples, "seconds_per_run": args.seconds, "load": n_load,
+                    "load_average_before": load_average(), "runs": []}
+    launchers = [Launcher(load_spec(_spec(tmp / "fleet_a.toml", endpoint, sets, ["planner"],
+                                          True)))]
+    try:
+        launchers[0].start(None)
+        with ZenohBus.open(BusConfig(robot=ROBOT, connect=[endpoint])) as bus, \
+                cpu_load(n_load):
+            counters = PlannerCounters(bus)
+            result["runs"] += measure(endpoint, bus, world, counts, args.seconds, 1, counters)
+            launchers.append(Launcher(load_spec(_spec(tmp / "fleet_b.toml", endpoint, sets,
+                                                      ["planner_b"], False))))
+            launchers[1].start(None)
+            result["runs"] += measure(endpoint, bus, world, counts, args.seconds, 2, counters)
+    finally:
+        for launcher in reversed(launchers):
+            launcher.stop()
+    result["each_decision_once"] = all(r["each_decision_once"] for r in result["runs"])
+    result["load_average_after"] = load_average()
+    return result

@@ -162,17 +162,41 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     return GainEstimate(float(terms.mean()), stderr)
 
 
-def information_gain(particles, phi_m, n_features, seed: int) -> GainEstimate:
-    """IG of one modality, paper eq. (3). particles (K, C+1), phi_m (C+1, V), N^m features."""
-    particles = check_stochastic("particles", particles)
+def information_gain(particles, phi_m, n_features, seed: int,
+                     max_particles: int | None = None) -> GainEstimate:
+    """IG of one modality, paper eq. (3). particles (K, C+1), phi_m (C+1, V), N^m features;
+    beyond `max_particles` particles on a subsample (``capped``)."""
+    particles = _particles_of(particles, seed, max_particles)
     phi = _check_phi("phi_m", phi_m, particles.shape[1])
     n = check_n_features("n_features", n_features)
     return _joint_gain(particles, [phi], [n], seed)
 
 
-def _particles_of(belief_or_particles) -> np.ndarray:
+# Above this many particles an estimate uses a seeded uniform subsample of this many: eq. (3)
+# costs O(K^2 V) and its K^2 term dominates from K ~ 300 (``saguri bench scale``); with the
+# cap the cost grows as O(K) (the subsample) and the estimate is eq. (3) at K = MAX_PARTICLES
+# on particles drawn from the same posterior: its reported standard error is that of
+# MAX_PARTICLES terms, and its difference from the full-K estimate is measured in the bench.
+MAX_PARTICLES = 4096
+
+
+def _particles_of(belief_or_particles, seed: int = 0, max_particles: int | None = None):
     parts = getattr(belief_or_particles, "particles", belief_or_particles)
-    return check_stochastic("particles", parts)
+    return capped(check_stochastic("particles", parts), seed, max_particles)
+
+
+def capped(particles: np.ndarray, seed: int, max_particles: int | None = None) -> np.ndarray:
+    """`particles` or, beyond `max_particles` (None: MAX_PARTICLES; 0: no cap) rows, the rows
+    of a uniform subsample without replacement drawn from `seed` (in their original order,
+    the same for every candidate of one decision: common random numbers hold)."""
+    cap = MAX_PARTICLES if max_particles is None else max_particles
+    if isinstance(cap, bool) or not isinstance(cap, (int, np.integer)) or cap < 0 or cap == 1:
+        raise ValueError(f"max_particles must be 0 (no cap) or an int >= 2, got {cap!r}")
+    k = particles.shape[0]
+    if cap == 0 or k <= cap:
+        return particles
+    rng = np.random.default_rng(derive_seed(int(seed), "particle-cap"))
+    return particles[np.sort(rng.choice(k, int(cap), replace=False))]
 
 
 def modality_arrays(params, m: str) -> tuple[np.ndarray, int]:
@@ -194,9 +218,9 @@ def _arrays_for(particles, params, modalities: Iterable[str]):
 
 
 def information_gains(belief_or_particles, params, candidates: Iterable[str],
-                      seed: int) -> dict[str, GainEstimate]:
+                      seed: int, max_particles: int | None = None) -> dict[str, GainEstimate]:
     """IG_m for every candidate modality, with common random numbers across candidates."""
-    particles = _particles_of(belief_or_particles)
+    particles = _particles_of(belief_or_particles, seed, max_particles)
     cands = list(candidates)
     if len(set(cands)) != len(cands):
         raise ValueError(f"candidates contain duplicates: {cands}")
@@ -209,9 +233,9 @@ def information_gains(belief_or_particles, params, candidates: Iterable[str],
 
 
 def set_information_gain(belief_or_particles, params, modalities: Iterable[str],
-                         seed: int) -> GainEstimate:
+                         seed: int, max_particles: int | None = None) -> GainEstimate:
     """Joint I(z; X^A) for the set A of `modalities` (log-likelihoods add over modalities)."""
-    particles = _particles_of(belief_or_particles)
+    particles = _particles_of(belief_or_particles, seed, max_particles)
     mods = list(modalities)
     if len(set(mods)) != len(mods):
         raise ValueError(f"modalities contain duplicates: {mods}")
@@ -221,8 +245,8 @@ def set_information_gain(belief_or_particles, params, modalities: Iterable[str],
     return _joint_gain(particles, phis, ns, seed)
 
 
-def remaining_divergence(belief, params, seed: int,
-                         observed: Iterable[str] | None = None) -> GainEstimate:
+def remaining_divergence(belief, params, seed: int, observed: Iterable[str] | None = None,
+                         max_particles: int | None = None) -> GainEstimate:
     """I(z; X^{M \\ O} | X^O): the expected KL from the current posterior to the final one
     (all modalities observed). O defaults to ``belief.observed``. 0 when nothing is left."""
     obs = set(belief.observed if observed is None else observed)
@@ -230,7 +254,7 @@ def remaining_divergence(belief, params, seed: int,
     if unknown:
         raise ValueError(f"observed contains unknown modalities {sorted(unknown)}")
     rest = [m for m in params.modalities if m not in obs]
-    return set_information_gain(belief, params, rest, seed)
+    return set_information_gain(belief, params, rest, seed, max_particles)
 
 
 def compile_ahead() -> None:

@@ -1,0 +1,137 @@
+"""`saguri bench loop --robots R,...`: R simulated robots on one router share one planner pool.
+
+Every robot is its own zenoh session and thread; it runs episodes on the dataset world (no
+rendering): start from looking, then per step one plan query with every bag observed so far,
+its episode seed and the step (the planner recognises the bags and chooses the next action:
+``services.planner.logic.answer``), perform the chosen action, until the planner stops. The
+pool is 1 or 2 planner instances serving the same plan key. Reported per (planners, R):
+decisions/s over all robots, decision latency p50 / p99 (query sent -> reply), and the check
+that each decision was made exactly once: every query got exactly one reply, and the planners'
+own ``queries_ok`` counters (from their status heartbeats) grew by exactly the number of
+queries sent.
+"""
+
+from __future__ import annotations
+
+import statistics
+import threading
+import time
+
+import numpy as np
+
+ROBOT = "bench_bot"  # the pool's key: every robot's plan queries go to saguri/@v1/<ROBOT>/plan
+
+
+def parse_robots(text: str) -> list[int]:
+    try:
+        values = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        values = []
+    if not values or any(r < 1 or r > 64 for r in values):
+        raise ValueError(f"--robots must be a comma-separated list of robot counts in 1..64, "
+                         f"got {text!r}")
+    return values
+
+
+class PlannerCounters:
+    """The latest ``queries_ok`` of every planner instance, from its status heartbeats."""
+
+    def __init__(self, bus):
+        from shared.contract import decode, keys
+        from shared.contract import messages as m
+
+        self.latest: dict[str, tuple[int, int]] = {}  # instance -> (stamp_ns, queries_ok)
+        self.cond = threading.Condition()
+
+        def on_status(key, payload):
+            s = decode(payload, m.Status)
+            with self.cond:
+                self.latest[s.instance] = (s.header.stamp_ns, s.counters.get("queries_ok", 0))
+                self.cond.notify_all()
+
+        self.sub = bus.subscribe(keys.status(ROBOT, "planner"), on_status)
+
+    def total_after(self, t_ns: int, n_instances: int, timeout: float = 15.0) -> dict:
+        """Every instance's counter from a heartbeat sent after t_ns (waits for them)."""
+        deadline = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                fresh = {i: c for i, (st, c) in self.latest.items() if st > t_ns}
+                if len(fresh) >= n_instances or time.monotonic() > deadline:
+                    return fresh
+                self.cond.wait(0.2)
+
+
+def _robot(endpoint: str, index: int, world, stop_at: float, out: dict) -> None:
+    from shared.bus.zbus import ZenohBus
+    from shared.config import BusConfig
+    from shared.contract import decode, encode, keys
+    from shared.contract import messages as m
+
+    name = f"robot{index}"
+    ids = world.object_ids()
+    lat, replies, queries, episodes = [], [], 0, 0
+    with ZenohBus.open(BusConfig(robot=name, connect=[endpoint])) as bus:
+        while time.perf_counter() < stop_at:
+            episodes += 1
+            oid = ids[(index * 7 + episodes) % len(ids)]
+            seed = index * 100_000 + episodes
+            obs = {"v": world.perform(oid, "look").data["counts"]}
+            step = 1
+            while time.perf_counter() < stop_at:
+                q = m.PlanQuery(header=m.header(name, "bench/fleet", episodes, step),
+                                observation=dict(obs), seed=seed)
+                t0 = time.perf_counter()
+                got = bus.query(keys.plan(ROBOT), encode(q), 30.0)
+                lat.append((time.perf_counter() - t0) * 1e3)
+                queries += 1
+                replies.append(len(got))
+                if len(got) != 1:
+                    break
+                reply = decode(got[0], m.PlanReply)
+                if reply.error is not None or reply.action is None:
+                    break
+                obs[world.action_modality[reply.action]] = world.perform(
+                    oid, reply.action).data["counts"]
+                step += 1
+    out[index] = {"latency_ms": lat, "replies": replies, "queries": queries,
+                  "episodes": episodes}
+
+
+def run_fleet(endpoint: str, world, robots: int, seconds: float) -> dict:
+    out: dict = {}
+    stop_at = time.perf_counter() + seconds
+    threads = [threading.Thread(target=_robot, args=(endpoint, i, world, stop_at, out))
+               for i in range(robots)]
+    t0 = time.perf_counter()
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    wall = time.perf_counter() - t0
+    lat = [x for r in out.values() for x in r["latency_ms"]]
+    replies = [x for r in out.values() for x in r["replies"]]
+    n = sum(r["queries"] for r in out.values())
+    return {"robots": robots, "decisions": n, "decisions_per_s": n / wall,
+            "latency_ms_p50": statistics.median(lat) if lat else None,
+            "latency_ms_p99": float(np.percentile(lat, 99)) if lat else None,
+            "episodes": sum(r["episodes"] for r in out.values()),
+            "queries_without_exactly_one_reply": sum(1 for x in replies if x != 1)}
+
+
+def measure(endpoint: str, bus, world, robot_counts: list[int], seconds: float,
+            n_planners: int, counters: PlannerCounters) -> list[dict]:
+    """One fleet run per robot count, each checked against the planners' counters."""
+    rows = []
+    before = counters.total_after(time.time_ns(), n_planners)
+    for r in robot_counts:
+        row = run_fleet(endpoint, world, r, seconds)
+        after = counters.total_after(time.time_ns(), n_planners)
+        made = sum(after.values()) - sum(before.get(i, 0) for i in after)
+        row |= {"planners": n_planners, "decisions_made_by_planners": made,
+                "per_planner": {i: c - before.get(i, 0) for i, c in after.items()},
+                "each_decision_once": made == row["decisions"]
+                and row["queries_without_exactly_one_reply"] == 0}
+        rows.append(row)
+        before = after
+    return rows
