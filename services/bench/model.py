@@ -109,7 +109,7 @@ def _ours_tokens_per_s(X, weights, runs, iters, block_moves=True, burnin=30):
     return n_tok * iters / statistics.median(diffs), model
 
 
-def _tomotopy_tokens_per_s(docs, runs, iters):
+def _tomotopy_tokens_per_s(docs, runs, iters, burnin=30):
     import tomotopy as tp
     times = []
     model = None
@@ -118,7 +118,7 @@ def _tomotopy_tokens_per_s(docs, runs, iters):
         model.optim_interval = 0
         for d in docs:
             model.add_doc(d)
-        model.train(30, workers=1)  # the same burn-in as ours
+        model.train(burnin, workers=1)  # the same burn-in as ours
         t = time.perf_counter()
         model.train(iters, workers=1)
         times.append(time.perf_counter() - t)

@@ -13,6 +13,7 @@ BENCHES = {
     "model": "services.bench.model",
     "loop": "services.bench.loop",
     "record": "services.bench.record",
+    "scale": "services.bench.scale",
     # name: module
 }
 

@@ -1,0 +1,232 @@
+"""`saguri bench scale`: how the costs grow. One sweep per size parameter, each timed as the
+median of a few runs, plotted log-log (one PNG per sweep) with the exponent of a least-squares
+power law fitted to it (``exponent``; ``exponent_tail`` over the upper half of the sizes, where
+the leading term dominates):
+
+- IG time vs particles K (100..20,000; 20 categories, 25 bins, 200 features), uncapped, with
+  its two parts (the hypothetical draws, O(K V (C + N)), and the eq. (3) terms, O(K^2 V)) and
+  the planner's capped estimate (``infogain.MAX_PARTICLES``); ``k_squared_dominates_from`` is
+  the smallest K where the eq. (3) terms take more than half the time; ``cap_error`` the
+  capped estimate's difference from the full one at the largest K, against its stderr;
+- IG time vs categories (5..200) and vs codebook size V (25..1000), at K = 1000;
+- a greedy step (IG of every candidate) vs modalities (4..64), at K = 1000;
+- Gibbs sweep time vs objects (17..5,000; 4 modalities x 50 features), ours and tomotopy's HDP
+  on the same corpus at each size, and the throughput ratio;
+- recognition time vs bag size (pseudo-features per modality, 25..1600; 4 modalities).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from services.bench.load import add_load_argument, check_load, cpu_load, load_average
+
+HELP = "how IG, greedy step, Gibbs and recognition time grow: log-log PNGs + fitted exponents"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--out-dir", default="out/bench-scale", help="PNGs and scale.json go here")
+    p.add_argument("--runs", type=int, default=3, help="runs per point (median)")
+    p.add_argument("--out", default=None, help="also write the JSON here")
+    add_load_argument(p)
+
+
+def fit_exponent(x, y) -> float:
+    """b of y = a x^b, least squares in log-log."""
+    lx, ly = np.log(np.asarray(x, float)), np.log(np.asarray(y, float))
+    return float(np.polyfit(lx, ly, 1)[0])
+
+
+def _median_ms(fn, runs: int) -> float:
+    fn(0)  # compile / load, caches
+    times = []
+    for i in range(runs):
+        t = time.perf_counter()
+        fn(i + 1)
+        times.append(time.perf_counter() - t)
+    return 1000 * statistics.median(times)
+
+
+def _sweep(name, xs, fn, runs, x_label) -> dict:
+    ys = [_median_ms(lambda i, x=x: fn(x, i), runs) for x in xs]
+    half = len(xs) // 2
+    return {"name": name, "x_label": x_label, "x": list(xs), "ms": ys,
+            "exponent": fit_exponent(xs, ys),
+            "exponent_tail": fit_exponent(xs[half:], ys[half:])}
+
+
+def _phi(rng, c, v):
+    return np.vstack([rng.dirichlet(np.full(v, 0.3), c), np.full(v, 1 / v)])
+
+
+def ig_vs_k(runs: int) -> dict:
+    from shared.model.ig_kernels import eq3_terms, mixture_counts
+    from shared.model.infogain import MAX_PARTICLES, information_gain
+    rng = np.random.default_rng(1)
+    phi = _phi(rng, 20, 25)
+    ks = (100, 200, 500, 1000, 2000, 5000, 10000, 20000)
+    parts = {k: rng.dirichlet(np.full(21, 0.3), size=k) for k in ks}
+    out = _sweep("ig_vs_particles", ks, lambda k, i: information_gain(
+        parts[k], phi, 200, seed=i, max_particles=0), runs, "particles K")
+    draw, terms = [], []
+    for k in ks:  # the two kernels alone (all particles distinct: no dedup)
+        lp = np.empty((25, k), np.float32)
+        draw.append(_median_ms(lambda i, k=k, lp=lp: mixture_counts(parts[k], phi, i, 200, lp),
+                               runs))
+        c = mixture_counts(parts[k], phi, 0, 200, lp)
+        own, res, lm = np.arange(k, dtype=np.int64), np.empty(k), np.zeros(k, np.float32)
+        terms.append(_median_ms(lambda i, c=c, lp=lp, own=own, res=res, lm=lm: eq3_terms(
+            c, lp, lm, own, math.log(c.shape[0]), res), runs))
+    out["draw_ms"], out["eq3_terms_ms"] = draw, terms
+    out["draw_exponent"], out["eq3_terms_exponent"] = fit_exponent(ks, draw), fit_exponent(
+        ks, terms)
+    out["k_squared_dominates_from"] = next((k for k, d, t in zip(ks, draw, terms, strict=True)
+                                            if t > d), None)
+    out["max_particles"] = MAX_PARTICLES
+    out["capped_ms"] = [_median_ms(lambda i, k=k: information_gain(parts[k], phi, 200, seed=i),
+                                   runs) for k in ks]
+    big = parts[ks[-1]]
+    full = [information_gain(big, phi, 200, seed=s, max_particles=0) for s in range(3)]
+    cap = [information_gain(big, phi, 200, seed=s) for s in range(3)]
+    out["cap_error"] = {
+        "K": ks[-1], "full": [g.value for g in full], "full_stderr": [g.stderr for g in full],
+        "capped": [g.value for g in cap], "capped_stderr": [g.stderr for g in cap],
+        "max_abs_difference": max(abs(a.value - b.value) for a, b in zip(full, cap,
+                                                                          strict=True))}
+    return out
+
+
+def ig_vs_categories(runs: int) -> dict:
+    from shared.model.infogain import information_gain
+    rng = np.random.default_rng(2)
+    cs = (5, 10, 20, 50, 100, 200)
+    data = {c: (rng.dirichlet(np.full(c + 1, 0.3), size=1000), _phi(rng, c, 25)) for c in cs}
+    return _sweep("ig_vs_categories", cs, lambda c, i: information_gain(
+        data[c][0], data[c][1], 200, seed=i), runs, "categories C (K = 1000)")
+
+
+def ig_vs_codebook(runs: int) -> dict:
+    from shared.model.infogain import information_gain
+    rng = np.random.default_rng(3)
+    vs = (25, 50, 100, 250, 500, 1000)
+    parts = rng.dirichlet(np.full(21, 0.3), size=1000)
+    phis = {v: _phi(rng, 20, v) for v in vs}
+    return _sweep("ig_vs_codebook", vs, lambda v, i: information_gain(
+        parts, phis[v], 200, seed=i), runs, "codebook size V (K = 1000)")
+
+
+def greedy_vs_modalities(runs: int) -> dict:
+    from services.bench.ig_timing import synthetic_model
+    from shared.model.infogain import information_gains
+    ms = (4, 8, 16, 32, 64)
+    models = {m: synthetic_model(n_mod=m, seed=4)[0] for m in ms}
+    parts = np.random.default_rng(4).dirichlet(np.full(21, 0.3), size=1000)
+    return _sweep("greedy_step_vs_modalities", ms, lambda m, i: information_gains(
+        parts, models[m], models[m].modalities, seed=i), runs, "candidate modalities (K = 1000)")
+
+
+def gibbs_vs_objects(runs: int) -> dict:
+    from services.bench.model import _docs, _ours_tokens_per_s, _tomotopy_tokens_per_s
+    ns = (17, 50, 150, 500, 1500, 5000)
+    ours, theirs = [], []
+    for n in ns:
+        rng = np.random.default_rng(n)
+        theta = rng.dirichlet(np.full(25, 0.3), size=(4, 21))
+        types = np.arange(n) % 21
+        X = {f"m{m}": np.stack([rng.multinomial(50, theta[m, t]) for t in types])
+             for m in range(4)}
+        sweeps = 10 if n <= 500 else 4
+        ours.append(_ours_tokens_per_s(X, 50, runs, sweeps, burnin=5)[0])
+        theirs.append(_tomotopy_tokens_per_s(_docs(X), runs, sweeps, burnin=5)[0])
+    tokens = [n * 4 * 50 for n in ns]
+    sweep_ms = [1000 * t / r for t, r in zip(tokens, ours, strict=True)]
+    tomo_ms = [1000 * t / r for t, r in zip(tokens, theirs, strict=True)]
+    half = len(ns) // 2
+    return {"name": "gibbs_sweep_vs_objects", "x_label": "objects (4 modalities x 50 features)",
+            "x": list(ns), "ms": sweep_ms, "tomotopy_ms": tomo_ms,
+            "tokens_per_s": ours, "tomotopy_tokens_per_s": theirs,
+            "ratio": [a / b for a, b in zip(ours, theirs, strict=True)],
+            "exponent": fit_exponent(ns, sweep_ms),
+            "exponent_tail": fit_exponent(ns[half:], sweep_ms[half:]),
+            "tomotopy_exponent": fit_exponent(ns, tomo_ms)}
+
+
+def recognition_vs_bag(runs: int) -> dict:
+    from services.bench.ig_timing import synthetic_model
+    from shared.model.params import ModelParams
+    from shared.model.recognition import recognize
+    base, rng = synthetic_model(n_mod=4, seed=5)
+    ws = (25, 50, 100, 200, 400, 800, 1600)
+    obs = {m: rng.multinomial(200, base.phi[i][0]) for i, m in enumerate(base.modalities)}
+
+    def params(w):
+        return ModelParams(base.modalities, base.phi, base.beta, base.lam, np.full(4, float(w)),
+                           np.full(4, w))
+    ps = {w: params(w) for w in ws}
+    return _sweep("recognition_vs_bag_size", ws, lambda w, i: recognize(
+        ps[w], obs, n_samples=200, n_burnin=20, seed=i), runs,
+        "pseudo-features per bag (4 modalities, 220 sweeps)")
+
+
+def plot(sweep: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x, y = np.asarray(sweep["x"], float), np.asarray(sweep["ms"], float)
+    fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
+    ax.loglog(x, y, "o-", label=f"total (exponent {sweep['exponent']:.2f})")
+    extra = {"draw_ms": "hypothetical draws", "eq3_terms_ms": "eq. (3) terms",
+             "capped_ms": "planner, capped at K = " + str(sweep.get("max_particles")),
+             "tomotopy_ms": "tomotopy HDP"}
+    for key, label in extra.items():
+        if key in sweep:
+            ax.loglog(x, sweep[key], "s--", ms=4, label=label)
+    a = math.exp(np.polyfit(np.log(x), np.log(y), 1)[1])
+    ax.loglog(x, a * x ** sweep["exponent"], ":", color="grey", label="fitted power law")
+    ax.set_xlabel(sweep["x_label"])
+    ax.set_ylabel("time per call (ms)" if "gibbs" not in sweep["name"] else "ms per sweep")
+    ax.set_title(sweep["name"].replace("_", " "))
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+SWEEPS = (ig_vs_k, ig_vs_categories, ig_vs_codebook, greedy_vs_modalities, gibbs_vs_objects,
+          recognition_vs_bag)
+
+
+def run(args) -> int:
+    runs = max(int(args.runs), 1)
+    out_dir = Path(args.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    n_load = check_load(args.load)
+    res: dict = {"runs": runs, "load": n_load, "load_average_before": load_average(),
+                 "sweeps": {}}
+    t0 = time.perf_counter()
+    with cpu_load(n_load):
+        for fn in SWEEPS:
+            t = time.perf_counter()
+            sweep = fn(runs)
+            sweep["seconds"] = time.perf_counter() - t
+            sweep["png"] = str(out_dir / f"{sweep['name']}.png")
+            plot(sweep, Path(sweep["png"]))
+            res["sweeps"][sweep["name"]] = sweep
+            print(f"{sweep['name']}: exponent {sweep['exponent']:.2f} "
+                  f"(tail {sweep['exponent_tail']:.2f}), {sweep['seconds']:.1f} s", flush=True)
+    res["seconds"] = time.perf_counter() - t0
+    res["load_average_after"] = load_average()
+    text = json.dumps(res, indent=2)
+    (out_dir / "scale.json").write_text(text + "\n")
+    if args.out:
+        Path(args.out).write_text(text + "\n")
+    print(json.dumps({k: v for k, v in res.items() if k != "sweeps"}))
+    return 0
