@@ -43,8 +43,9 @@ def fit_exponent(x, y) -> float:
     return float(np.polyfit(lx, ly, 1)[0])
 
 
-def _median_ms(fn, runs: int) -> float:
-    fn(0)  # compile / load, caches
+def _median_ms(fn, runs: int, warm: bool = True) -> float:
+    if warm:
+        fn(0)  # compile / load, caches
     times = []
     for i in range(runs):
         t = time.perf_counter()
@@ -53,8 +54,15 @@ def _median_ms(fn, runs: int) -> float:
     return 1000 * statistics.median(times)
 
 
-def _sweep(name, xs, fn, runs, x_label) -> dict:
-    ys = [_median_ms(lambda i, x=x: fn(x, i), runs) for x in xs]
+def _runs_at(x, big, runs) -> int:
+    return 1 if big is not None and x >= big else runs
+
+
+def _sweep(name, xs, fn, runs, x_label, big=None) -> dict:
+    """Median ms of fn(x, run) per x; from x >= big (seconds per call) one run, no warm-up
+    (the kernels are loaded by the first point)."""
+    ys = [_median_ms(lambda i, x=x: fn(x, i), _runs_at(x, big, runs), big is None or x < big)
+          for x in xs]
     half = len(xs) // 2
     return {"name": name, "x_label": x_label, "x": list(xs), "ms": ys,
             "exponent": fit_exponent(xs, ys),
@@ -72,8 +80,9 @@ def ig_vs_k(runs: int) -> dict:
     phi = _phi(rng, 20, 25)
     ks = (100, 200, 500, 1000, 2000, 5000, 10000, 20000)
     parts = {k: rng.dirichlet(np.full(21, 0.3), size=k) for k in ks}
+    big = 10000
     out = _sweep("ig_vs_particles", ks, lambda k, i: information_gain(
-        parts[k], phi, 200, seed=i, max_particles=0), runs, "particles K")
+        parts[k], phi, 200, seed=i, max_particles=0), runs, "particles K", big)
     draw, terms = [], []
     for k in ks:  # the two kernels alone (all particles distinct: no dedup)
         lp = np.empty((25, k), np.float32)
@@ -82,7 +91,7 @@ def ig_vs_k(runs: int) -> dict:
         c = mixture_counts(parts[k], phi, 0, 200, lp)
         own, res, lm = np.arange(k, dtype=np.int64), np.empty(k), np.zeros(k, np.float32)
         terms.append(_median_ms(lambda i, c=c, lp=lp, own=own, res=res, lm=lm: eq3_terms(
-            c, lp, lm, own, math.log(c.shape[0]), res), runs))
+            c, lp, lm, own, math.log(c.shape[0]), res), _runs_at(k, big, runs), k < big))
     out["draw_ms"], out["eq3_terms_ms"] = draw, terms
     out["draw_exponent"], out["eq3_terms_exponent"] = fit_exponent(ks, draw), fit_exponent(
         ks, terms)
@@ -91,11 +100,11 @@ def ig_vs_k(runs: int) -> dict:
     out["max_particles"] = MAX_PARTICLES
     out["capped_ms"] = [_median_ms(lambda i, k=k: information_gain(parts[k], phi, 200, seed=i),
                                    runs) for k in ks]
-    big = parts[ks[-1]]
-    full = [information_gain(big, phi, 200, seed=s, max_particles=0) for s in range(3)]
-    cap = [information_gain(big, phi, 200, seed=s) for s in range(3)]
+    many = parts[big]
+    full = [information_gain(many, phi, 200, seed=s, max_particles=0) for s in range(2)]
+    cap = [information_gain(many, phi, 200, seed=s) for s in range(2)]
     out["cap_error"] = {
-        "K": ks[-1], "full": [g.value for g in full], "full_stderr": [g.stderr for g in full],
+        "K": big, "full": [g.value for g in full], "full_stderr": [g.stderr for g in full],
         "capped": [g.value for g in cap], "capped_stderr": [g.stderr for g in cap],
         "max_abs_difference": max(abs(a.value - b.value) for a, b in zip(full, cap,
                                                                           strict=True))}
