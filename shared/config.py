@@ -34,6 +34,8 @@ class BusConfig:
     query_timeout_s: float = 5.0  # default timeout of every query
     heartbeat_s: float = 1.0  # status publication period
     queue_size: int = 1024  # bounded inbox of a service (callbacks only enqueue)
+    max_payload_kb: dict[str, int] = field(default_factory=dict)  # key kind -> largest
+    # payload accepted, KiB (defaults: the README's key table)
 
 
 @dataclass

@@ -83,6 +83,17 @@ CASES = [
     ("not a map", msgspec.msgpack.encode([1, 2, 3]), "", "bad_request"),
     ("another message type", encode(m.ModelQuery(header=m.header(ROBOT, "test/bad"))), "type",
      "bad_request"),
+    ("unknown field", _with(seeed=1), "seeed", "bad_request"),
+    ("unknown header field", _with(header={**_good()["header"], "priority": 1}),
+     "header.priority", "bad_request"),
+    ("newer schema", _with(header={**_good()["header"], "schema": m.SCHEMA_VERSION + 1}),
+     "header.schema", "unsupported_schema"),
+    ("another robot", _with(header={**_good()["header"], "robot": "other_bot"}),
+     "header.robot", "wrong_robot"),
+    ("nested 10,000 deep", b"\x81\xa1a" * 10000 + b"\xc0", "", "too_large"),
+    ("over the key's size limit", _with(observation={"v": _array("int64", [2**20],
+                                                                 bytes(2**23))}),
+     "", "too_large"),
 ]
 
 
@@ -100,12 +111,34 @@ def test_bad_plan_query_gets_error_reply_and_planner_keeps_serving(bus, what, pa
     assert ok.error is None and ok.action in {"grasp", "hit", "shake"}
 
 
+def _inference_status(bus) -> m.Status:
+    got: list[bytes] = []
+    sub = bus.subscribe(keys.status(ROBOT, "inference"), lambda k, p: got.append(p))
+    deadline = time.monotonic() + 10
+    while not got:
+        assert time.monotonic() < deadline, "no status from inference"
+        time.sleep(0.02)
+    sub.undeclare()
+    return decode(got[0], m.Status)
+
+
 def test_bad_posterior_query_and_model_mismatch(bus):
     q = msgspec.msgpack.decode(encode(m.PosteriorQuery(header=m.header(ROBOT, "t/b"))))
     q["observation"] = {"h": _array("int64", [99], bytes(99 * 8))}
     reply = decode(bus.query(keys.posterior(ROBOT), msgspec.msgpack.encode(q), 10)[0],
                    m.PosteriorReply)
     assert reply.error.field == "observation.h" and "vocabulary" in reply.error.message
+    failed = _inference_status(bus).counters.get("queries_failed", 0)
+    q["observation"] = {"v": _array("int64", [25], np.ones(25, np.int64).tobytes())}
+    q["n_samples"] = -5
+    reply = decode(bus.query(keys.posterior(ROBOT), msgspec.msgpack.encode(q), 10)[0],
+                   m.PosteriorReply)
+    assert (reply.error.field, reply.error.code) == ("n_samples", "bad_request")
+    assert "-5" in reply.error.message
+    # Refused by the contract, not failed inside the service (which would log a traceback).
+    counters = _inference_status(bus).counters
+    assert counters.get("queries_failed", 0) == failed
+    assert counters["queries_rejected.bad_request"] >= 2
     with pytest.raises(QueryError, match="model_mismatch"):
         request(bus, keys.model(ROBOT), m.ModelQuery(header=m.header(ROBOT, "t/b"),
                                                      model_id="000000000000"), m.ModelReply, 10)

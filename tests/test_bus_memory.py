@@ -154,3 +154,103 @@ def test_early_messages_are_held_until_their_episode_starts_and_stay_bounded():
     assert len(early) == 3
     assert early.release(5) == ["n"]  # and drops what is older (4)
     assert len(early) == 0 and early.release(4) == []
+
+
+NESTED = b"\x81\xa1a" * 10000 + b"\xc0"  # 30 KB of maps in maps: a RecursionError once
+
+
+class Fragile(Service):
+    """A subscription, a query and a tick that each fail in their own way."""
+
+    name = "fragile"
+
+    def setup(self):
+        self.got: list = []
+        self.subscribe(keys.features(ROBOT, "*"), m.Features, self.on_features)
+        self.serve(keys.plan(ROBOT), m.PlanQuery, m.PlanReply, self.on_plan)
+        self.ticks = 0
+
+    def on_features(self, msg, key):
+        if msg.modality == "h":
+            raise ZeroDivisionError("a handler bug")
+        self.got.append(msg.modality)
+
+    def on_plan(self, q):
+        return m.PlanReply(header=self.header(), action="look", remaining=m.Gain(0.1, 0.0))
+
+    def tick(self):
+        self.ticks += 1
+        if self.ticks == 1:
+            raise KeyError("a tick bug")
+
+
+def test_no_payload_or_handler_bug_ends_the_loop_and_each_fault_is_counted(caplog):
+    bus = MemoryBus()
+    svc = Fragile(_cfg(max_payload_kb={"features": 1}), bus)
+    svc.setup()
+    good = samples()["Features"]
+    other_robot = samples()["Features"]
+    other_robot.header.robot = "elsewhere"
+    h = samples()["Features"]
+    h.modality = "h"
+    for payload in (NESTED, b"\xc1", b"\xdd\xff\xff\xff\xff", bytes(2048), encode(other_robot),
+                    encode(h), encode(good)):
+        bus.publish(keys.features(ROBOT, "v"), payload)
+    with caplog.at_level("WARNING", "saguri.service"):
+        svc.drain()
+        svc._tick()
+        svc._tick()
+    assert svc.got == ["v"] and svc.ticks == 2  # the valid message still went through
+    c = svc.counters
+    assert (c["rejected"], c["rejected.too_large"], c["rejected.bad_request"],
+            c["rejected.wrong_robot"]) == (5, 2, 2, 1)
+    assert c["handler_errors.ZeroDivisionError"] == 1 and c["tick_errors.KeyError"] == 1
+    replies: list = []
+    asking = threading.Thread(target=lambda: replies.extend(
+        bus.query(keys.plan(ROBOT), payload, 5)[0]
+        for payload in (NESTED, encode(samples()["PlanQuery"]))))
+    asking.start()
+    while asking.is_alive():
+        svc.process(0.01)
+    assert decode(replies[0], m.PlanReply).error.code == "too_large"
+    assert decode(replies[1], m.PlanReply).action == "look"
+
+
+def test_the_same_fault_is_logged_once_per_interval(caplog):
+    bus = MemoryBus()
+    svc = Fragile(_cfg(), bus)
+    svc.setup()
+    with caplog.at_level("WARNING", "saguri.service"):
+        for _ in range(50):
+            bus.publish(keys.features(ROBOT, "v"), NESTED)
+            bus.publish(keys.features(ROBOT, "as"), b"\xc1")
+        svc.drain()
+    assert svc.counters["rejected"] == 100
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 2, lines  # one per (key, reason)
+    assert "nests deeper than 16" in lines[0] and keys.features(ROBOT, "v") in lines[0]
+    assert "Traceback" not in caplog.text
+
+
+def test_a_reply_naming_another_robot_is_refused():
+    bus = MemoryBus()
+
+    def answer(q):
+        r = samples()["PlanReply"]
+        r.header.robot = "elsewhere"
+        q.reply(encode(r))
+        q.drop()
+
+    bus.serve(keys.plan(ROBOT), answer)
+    with pytest.raises(QueryError, match="wrong_robot|names robot 'elsewhere'") as info:
+        request(bus, keys.plan(ROBOT), samples()["PlanQuery"], m.PlanReply, 1)
+    assert info.value.code == "bad_reply" and info.value.field == "header.robot"
+
+
+def test_an_unknown_payload_limit_kind_is_a_config_error():
+    from shared.config import ConfigError
+
+    with pytest.raises(ConfigError, match="bus.max_payload_kb.rwa"):
+        Fragile(_cfg(max_payload_kb={"rwa": 10}), MemoryBus())
+    with pytest.raises(ConfigError, match="bus.max_payload_kb.raw: must be a positive"):
+        Fragile(_cfg(max_payload_kb={"raw": 0}), MemoryBus())

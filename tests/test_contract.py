@@ -162,10 +162,38 @@ def test_construction_validates_too():
         m.header("Bad Robot", "x")
 
 
-def test_new_fields_from_a_newer_writer_are_ignored():
-    d = _wire("Status")
+@pytest.mark.parametrize("name", list(samples()))
+def test_unknown_fields_are_refused_by_name_at_every_level(name):
+    d = _wire(name)
     d["added_in_a_later_revision"] = 1
-    assert decode(msgpack.packb(d), m.Status).service == "planner"
+    _reject(d, m.MESSAGE_TYPES[name], "added_in_a_later_revision", "unknown field")
+    d = _wire(name)
+    d["header"]["priority"] = "urgent"
+    _reject(d, m.MESSAGE_TYPES[name], "header.priority", "unknown field")
+
+
+def test_unknown_fields_inside_nested_structs_are_refused():
+    d = _wire("BeliefMsg")
+    d["belief"]["temperature"] = 0.5
+    _reject(d, m.BeliefMsg, "belief.temperature", "unknown field 'temperature'")
+    d = _wire("Decision")
+    action = next(iter(d["gains"]))
+    d["gains"][action].append(0.0)  # [value, stderr] and one more
+    _reject(d, m.Decision, f"gains.{action}", "length 2")
+    d = _wire("PlanReply")
+    d["error"] = {"code": "internal", "message": "x", "trace": "..."}
+    _reject(d, m.PlanReply, "error.trace", "unknown field")
+
+
+def test_a_schema_newer_than_ours_is_refused_by_name():
+    for name in ("Status", "PlanQuery", "BeliefMsg"):
+        d = _wire(name)
+        d["header"]["schema"] = m.SCHEMA_VERSION + 1
+        _reject(d, m.MESSAGE_TYPES[name], "header.schema", "newer than this side speaks",
+                code="unsupported_schema")
+    d = _wire("Status")
+    d["header"]["schema"] = m.SCHEMA_VERSION
+    assert decode(msgpack.packb(d), m.Status).header.schema == m.SCHEMA_VERSION
 
 
 def test_encode_refuses_unsupported_dtypes():

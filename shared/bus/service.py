@@ -24,12 +24,15 @@ from collections.abc import Callable
 from contextlib import nullcontext
 from typing import Any, ClassVar
 
-from shared.bus.base import Bus, Handle, QueryError
+from shared.bus.base import Bus, Handle
+from shared.bus.client import request
+from shared.bus.faults import FaultLog
 from shared.bus.zconfig import instance_name
-from shared.config import ServiceConfig
+from shared.config import ConfigError, ServiceConfig
 from shared.contract import ContractError, Known, decode, encode, keys
 from shared.contract import messages as m
 
+__all__ = ["Service", "request", "versions"]
 log = logging.getLogger("saguri.service")
 _WAKE = object()
 
@@ -67,6 +70,11 @@ class Service:
         self._seq: Counter[str] = Counter()
         self._handles: list = []
         self._raw_lock = threading.Lock()
+        try:
+            self.limits = keys.payload_limits(cfg.bus.max_payload_kb)
+        except keys.KeyExprError as e:
+            raise ConfigError(f"bus.max_payload_kb.{e.field}: {e.detail}") from None
+        self.faults = FaultLog(log, self.counters)
         self._stop = threading.Event()
         self._t0 = time.monotonic()
 
@@ -90,22 +98,30 @@ class Service:
         except queue.Full:
             self.counters["inbox_overflow"] += 1  # never block a zenoh thread
 
+    def _enqueue_sample(self, key: str, payload: bytes, item) -> None:
+        """A publication over its key's limit is not queued (its bytes could fill memory):
+        only a note of it, refused on the loop."""
+        limit = self._limit(key)
+        self._enqueue(item if len(payload) <= limit else ("too_large", key, len(payload), limit))
+
     def subscribe(self, key_expr: str, msg_type: type[m.Message],
                   handler: Callable[[Any, str], None],
                   known: Known | Callable[[], Known | None] | None = None) -> None:
-        """``handler(msg, key)`` runs on the loop for each valid message; invalid ones are
-        counted (``rejected``) and logged, never passed on."""
+        """``handler(msg, key)`` runs on the loop for each valid message of this robot;
+        invalid ones (over the key's size limit, undecodable, off-contract, naming another
+        robot) are counted (``rejected``) and logged, never passed on."""
         entry = (msg_type, handler, known)
-        self.own(self.bus.subscribe(
-            key_expr, lambda key, payload: self._enqueue(("sample", key, payload, entry))))
+        self.own(self.bus.subscribe(key_expr, lambda key, payload: self._enqueue_sample(
+            key, payload, ("sample", key, payload, entry))))
 
     def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes, int], None]) -> None:
         """``handler(key, payload, t_ns)`` runs on the loop for every publication on
-        ``key_expr``, undecoded; ``t_ns`` is the receive time (ns since the epoch), and the
-        handler sees the publications in receive-time order."""
+        ``key_expr`` within its key's size limit, undecoded; ``t_ns`` is the receive time (ns
+        since the epoch), and the handler sees the publications in receive-time order."""
         def on_sample(key: str, payload: bytes) -> None:
             with self._raw_lock:  # zenoh threads: stamp and enqueue in one order
-                self._enqueue(("raw", key, payload, time.time_ns(), handler))
+                self._enqueue_sample(key, payload, ("raw", key, payload, time.time_ns(),
+                                                    handler))
 
         self.own(self.bus.subscribe(key_expr, on_sample))
 
@@ -136,7 +152,7 @@ class Service:
         """One query (with an explicit timeout: ``bus.query_timeout_s`` unless given) -> the
         first reply. Raises ``QueryError`` if nobody answers or the reply is an error."""
         return request(self.bus, key, msg, reply_type,
-                       timeout or self.cfg.bus.query_timeout_s, known)
+                       timeout or self.cfg.bus.query_timeout_s, known, self.limits)
 
     def stop(self) -> None:
         self._stop.set()
@@ -154,49 +170,83 @@ class Service:
         return known() if callable(known) else known
 
     def _handle(self, item) -> None:
+        """One inbox item. Whatever its bytes hold and whatever a handler raises, the loop
+        goes on: each fault is counted (``Status.counters``) and logged by ``faults``."""
         if item is _WAKE:
             return
-        if item[0] == "raw":
-            _, key, payload, t_ns, handler = item
-            handler(key, payload, t_ns)
-            return
-        if item[0] == "sample":
-            _, key, payload, (msg_type, handler, known) = item
+        kind, key = item[0], item[1] if item[0] != "query" else item[1].key
+        try:
+            if kind == "too_large":
+                raise ContractError("", f"payload of {item[2]} bytes exceeds the "
+                                    f"{item[3]} bytes allowed on this key", "too_large")
+            if kind == "raw":
+                _, key, payload, t_ns, handler = item
+                self._run_handler(handler, key, key, payload, t_ns)
+            elif kind == "sample":
+                self._on_sample(*item[1:])
+            else:
+                self._on_query(*item[1:])
+        except ContractError as e:
+            self.faults.note("rejected", key, e.code, str(e))
+        except Exception as e:  # noqa: BLE001 - the skeleton's last line of defence
+            self.faults.note("handler_errors", key, type(e).__name__, f"{e!r}", e)
+
+    def _run_handler(self, handler, key: str, *args) -> None:
+        try:
+            handler(*args)
+        except Exception as e:  # noqa: BLE001 - a handler bug costs one message, not the service
+            self.faults.note("handler_errors", key, type(e).__name__,
+                             f"handler failed: {type(e).__name__}: {e}", e)
+
+    def _on_sample(self, key: str, payload: bytes, entry) -> None:
+        msg_type, handler, known = entry
+        msg = decode(payload, msg_type, self._known(known), self._limit(key))
+        self._check_robot(msg)
+        self.counters[f"received.{keys.kind_of(key)}"] += 1
+        self._run_handler(handler, key, msg, key)
+
+    def _on_query(self, query, entry) -> None:
+        query_type, reply_type, handler, known = entry
+        try:
             try:
-                msg = decode(payload, msg_type, self._known(known))
-            except ContractError as e:
-                self.counters["rejected"] += 1
-                log.warning("rejected message on %s: %s", key, e)
-                return
-            self.counters[f"received.{keys.parse(key).kind}"] += 1
-            try:
-                handler(msg, key)
-            except Exception:
-                self.counters["handler_errors"] += 1
-                log.exception("handler failed for a message on %s", key)
-            return
-        _, query, (query_type, reply_type, handler, known) = item
-        with _dropping(query):
-            try:
-                msg = decode(query.payload, query_type, self._known(known))
+                msg = decode(query.payload, query_type, self._known(known),
+                             self._limit(query.key))
+                self._check_robot(msg)
                 hdr = msg.header
                 reply = handler(msg)
                 if not isinstance(reply, reply_type):
                     raise TypeError(f"handler returned {type(reply).__name__}, "
                                     f"not {reply_type.__name__}")
                 reply.header = self.header(hdr.episode, hdr.step)
+                payload = encode(reply)
                 self.counters["queries_ok"] += 1
             except ContractError as e:
-                self.counters["queries_rejected"] += 1
-                log.warning("rejected query on %s: %s", query.key, e)
-                reply = reply_type(header=self.header(), error=m.ErrorInfo(
-                    code=e.code, field=e.field, message=str(e)))
-            except Exception as e:
-                self.counters["queries_failed"] += 1
-                log.exception("query handler failed on %s", query.key)
-                reply = reply_type(header=self.header(), error=m.ErrorInfo(
-                    code="internal", message=f"{type(e).__name__}: {e}"))
-            query.reply(encode(reply))
+                self.faults.note("queries_rejected", query.key, e.code, str(e))
+                payload = encode(reply_type(header=self.header(), error=m.ErrorInfo(
+                    code=e.code, field=e.field, message=str(e))))
+            except Exception as e:  # noqa: BLE001 - a handler bug: an internal error reply
+                self.faults.note("queries_failed", query.key, type(e).__name__,
+                                 f"query handler failed: {type(e).__name__}: {e}", e)
+                payload = encode(reply_type(header=self.header(), error=m.ErrorInfo(
+                    code="internal", message=f"{type(e).__name__}: {e}")))
+            query.reply(payload)
+        finally:
+            query.drop()  # whatever happened (else its caller waits for the timeout)
+
+    def _limit(self, key: str) -> int:
+        return self.limits.get(keys.kind_of(key), keys.OFF_CONTRACT_KB * 1024)
+
+    def _check_robot(self, msg: m.Message) -> None:
+        if msg.header.robot != self.robot:
+            raise ContractError("header.robot", f"names robot {msg.header.robot!r}; this "
+                                f"is robot {self.robot!r}", "wrong_robot")
+
+    def _tick(self) -> None:
+        try:
+            self.tick()
+        except Exception as e:  # noqa: BLE001 - e.g. a fetched reply it could not use
+            self.faults.note("tick_errors", self.source, type(e).__name__,
+                             f"tick failed: {type(e).__name__}: {e}", e)
 
     def heartbeat(self) -> None:
         self.publish(keys.status(self.robot, self.name), m.Status(
@@ -246,7 +296,7 @@ class Service:
                         self.heartbeat()
                         next_beat = now + period
                     self.process(timeout=max(0.001, min(self.tick_s, next_beat - now)))
-                    self.tick()
+                    self._tick()
                 self.state = "stopping"
                 self.heartbeat()
             finally:
@@ -257,19 +307,6 @@ class Service:
             self._handles.clear()
             self.teardown()
             log.info("%s stopped", self.source)
-
-
-class _dropping:
-    """Context manager that drops a query whatever happens (else its caller waits)."""
-
-    def __init__(self, query):
-        self.query = query
-
-    def __enter__(self):
-        return self.query
-
-    def __exit__(self, *exc):
-        self.query.drop()
 
 
 def _open(bus_cfg):
@@ -283,18 +320,3 @@ def _install_signals(stop: Callable[[], None]) -> Callable[[], None]:
         return lambda: None
     previous = {s: signal.signal(s, lambda *_: stop()) for s in (signal.SIGINT, signal.SIGTERM)}
     return lambda: [signal.signal(s, h) for s, h in previous.items()]
-
-
-def request(bus: Bus, key: str, msg: m.Message, reply_type: type[m._Reply], timeout: float,
-            known: Known | None = None):
-    """Send ``msg`` as a query on ``key``; the first reply, decoded and validated. Raises
-    ``QueryError`` on no answer within ``timeout``, an undecodable reply or an error reply."""
-    payloads = bus.query(key, encode(msg), timeout)
-    try:
-        reply = decode(payloads[0], reply_type, known)
-    except ContractError as e:
-        raise QueryError(f"{key}: invalid reply: {e}", "bad_reply", e.field) from None
-    if reply.error is not None:
-        err = reply.error
-        raise QueryError(f"{key}: {err.code}: {err.message}", err.code, err.field)
-    return reply

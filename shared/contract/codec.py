@@ -6,8 +6,10 @@ Wire format (readable by any msgpack library):
   endian, dtype one of ``DTYPES``, at most ``MAX_ARRAY_BYTES`` of data;
 - a whole message is at most ``MAX_MESSAGE_BYTES``.
 
-``decode`` turns every problem (garbage bytes, wrong type, bad dtype, size, NaN, unnormalised
-probabilities, names unknown to the world/model) into a ``ContractError`` naming the field.
+``decode`` turns every problem (garbage bytes, nesting or size beyond ``limits``, wrong type,
+a field the contract does not have, a schema newer than ``SCHEMA_VERSION``, bad dtype, NaN,
+unnormalised probabilities, names unknown to the world/model) into a ``ContractError`` naming
+the field; no input makes it raise anything else.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ import msgspec
 import numpy as np
 
 from shared.contract.errors import ContractError
-from shared.contract.messages import MESSAGE_TYPES, Message
+from shared.contract.limits import check_structure
+from shared.contract.messages import MESSAGE_TYPES, SCHEMA_VERSION, Message
 
 DTYPES = frozenset({"bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64",
                     "int64", "float32", "float64"})
@@ -96,6 +99,7 @@ def _dec_hook(tp: type, obj: Any) -> Any:
 _encoder = msgspec.msgpack.Encoder(enc_hook=_enc_hook)
 _decoders: dict[Any, msgspec.msgpack.Decoder] = {}
 _PATH = re.compile(r"^(.*) - at `\$(.*)`$", re.S)
+_UNKNOWN_FIELD = re.compile(r"^Object contains unknown field `(.*)`$", re.S)
 
 
 def encode(msg: Message) -> bytes:
@@ -170,39 +174,64 @@ def _type_name(cls: Any) -> str:
 
 
 def decode(data: bytes | bytearray | memoryview, cls: type[M] | Any,
-           known: Known | None = None) -> M:
-    """Decode ``data`` into ``cls`` (a message type, or a union of them), fully validated."""
+           known: Known | None = None, max_bytes: int = MAX_MESSAGE_BYTES) -> M:
+    """Decode ``data`` into ``cls`` (a message type, or a union of them), fully validated.
+    ``max_bytes``: the largest payload accepted (e.g. the key's ``keys.payload_limits``),
+    checked before anything is decoded."""
     if not isinstance(data, bytes | bytearray | memoryview):
         raise ContractError("", f"payload must be bytes, got {type(data).__name__}")
-    if len(data) > MAX_MESSAGE_BYTES:
-        raise ContractError("", f"message of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}",
-                            "too_large")
+    limit = min(max_bytes, MAX_MESSAGE_BYTES)
+    if len(data) > limit:
+        raise ContractError("", f"message of {len(data)} bytes exceeds {limit}", "too_large")
+    check_structure(data)
     dec = _decoders.get(cls)
     if dec is None:
         dec = _decoders[cls] = msgspec.msgpack.Decoder(cls, dec_hook=_dec_hook)
     try:
         msg = dec.decode(data)
     except msgspec.ValidationError as e:
-        cause = e.__cause__
-        m = _PATH.match(str(e))
-        text, path = (m.group(1), m.group(2)) if m else (str(e), "")
-        if isinstance(cause, ContractError):
-            text = cause.detail
-        elif path == ".type" and text.startswith("Invalid value"):
-            text = f"message type {text[len('Invalid value '):]} is not {_type_name(cls)}"
-        elif not path:
-            text = f"not a {_type_name(cls)} message: {text}"
-        code = getattr(cause, "code", "too_large" if "exceeds" in text else "bad_request")
-        if "[...]" in path:
-            path = _name_map_keys(data, dec, path, str(e))
-        raise ContractError(_field(path, cause), text, code) from None
+        raise _named(e, data, dec, cls) from None
     except msgspec.DecodeError as e:
         raise ContractError("", f"not a valid msgpack message: {e}") from None
     except ContractError:
         raise
+    except Exception as e:  # noqa: BLE001 - a validator's own bug must not escape as a crash
+        raise ContractError("", f"undecodable {_type_name(cls)} ({type(e).__name__}: {e})"
+                            ) from None
     if known is not None:
-        known.check(msg)
+        try:
+            known.check(msg)
+        except ContractError:
+            raise
+        except Exception as e:  # noqa: BLE001 - as above
+            raise ContractError("", f"cannot check the names of {_type_name(cls)} "
+                                f"({type(e).__name__}: {e})") from None
     return msg
+
+
+def _named(e: msgspec.ValidationError, data, dec, cls) -> ContractError:
+    """msgspec's validation error as a ``ContractError`` naming the field (dotted path)."""
+    cause = e.__cause__
+    match = _PATH.match(str(e))
+    text, path = (match.group(1), match.group(2)) if match else (str(e), "")
+    unknown = _UNKNOWN_FIELD.match(text)
+    if isinstance(cause, ContractError):
+        text = cause.detail
+    elif unknown:
+        path = f"{path}.{unknown.group(1)}"
+        text = (f"unknown field {unknown.group(1)!r} (not in schema {SCHEMA_VERSION} of "
+                f"the contract)")
+    elif path == ".type" and text.startswith("Invalid value"):
+        text = f"message type {text[len('Invalid value '):]} is not {_type_name(cls)}"
+    elif not path:
+        text = f"not a {_type_name(cls)} message: {text}"
+    code = getattr(cause, "code", "too_large" if "exceeds" in text else "bad_request")
+    if "[...]" in path:
+        try:
+            path = _name_map_keys(data, dec, path, str(e))
+        except Exception:  # noqa: BLE001 - naming the key is best effort; the error stands
+            pass
+    return ContractError(_field(path, cause), text, code)
 
 
 def decode_any(data: bytes) -> Message:

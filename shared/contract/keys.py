@@ -147,7 +147,9 @@ class KeySpec:
 
     ``congestion`` is "block" (the publisher waits when a queue is full; nothing is lost) or
     "drop" (may be lost under load). ``priority`` names a zenoh Priority; ``express`` sends
-    without batching (lower latency for small loop messages).
+    without batching (lower latency for small loop messages). ``max_kb`` is the largest payload
+    a receiver accepts on the key (for a query, and its reply), checked before decoding
+    (``bus.max_payload_kb`` changes it per kind).
     """
 
     kind: str
@@ -160,37 +162,63 @@ class KeySpec:
     express: bool = False
     reply: str = ""
     note: str = ""
+    max_kb: int = 64
 
 
 _P = "saguri/@v1/<robot>"
 KEYS: tuple[KeySpec, ...] = (
     KeySpec("raw", f"{_P}/raw/<action>", "RawSensing", "pub/sub",
-            "sim driver -> features, recorder, viewer", priority="data"),
+            "sim driver -> features, recorder, viewer", priority="data", max_kb=8192),
     KeySpec("features", f"{_P}/features/<modality>", "Features", "pub/sub",
-            "features -> inference, recorder, viewer", priority="data_high", express=True),
+            "features -> inference, recorder, viewer", priority="data_high", express=True,
+            max_kb=1024),
     KeySpec("belief", f"{_P}/belief", "BeliefMsg", "pub/sub",
-            "inference -> planner, recorder, viewer", priority="interactive_high", express=True),
+            "inference -> planner, recorder, viewer", priority="interactive_high", express=True,
+            max_kb=8192),
     KeySpec("decision", f"{_P}/decision", "Decision", "pub/sub",
             "planner -> sim driver, recorder, viewer", priority="interactive_high",
-            express=True),
+            express=True, max_kb=256),
     KeySpec("episode", f"{_P}/episode", "EpisodeEvent", "pub/sub",
             "sim driver -> all services, recorder, viewer", priority="interactive_high",
-            express=True),
+            express=True, max_kb=256),
     KeySpec("status", f"{_P}/status/<service>", "Status", "pub/sub",
             "every service -> launcher, recorder, viewer", congestion="drop",
             priority="background",
             note="periodic heartbeat; superseded by the next, must never stall a service"),
     KeySpec("plan", f"{_P}/plan", "PlanQuery", "query", "any client -> planner",
-            priority="interactive_high", reply="PlanReply"),
+            priority="interactive_high", reply="PlanReply", max_kb=8192),
     KeySpec("posterior", f"{_P}/posterior", "PosteriorQuery", "query",
-            "any client -> inference", priority="interactive_high", reply="PosteriorReply"),
+            "any client -> inference", priority="interactive_high", reply="PosteriorReply",
+            max_kb=8192),
     KeySpec("model", f"{_P}/model", "ModelQuery", "query", "planner, any client -> inference",
-            priority="data", reply="ModelReply"),
+            priority="data", reply="ModelReply", max_kb=16384),
     KeySpec("alive", f"{_P}/alive/<service>/<instance>", "-", "liveliness",
             "every service -> launcher, any client", congestion="-", priority="-",
-            note="declared when the service is ready; vanishes when it exits"),
+            note="declared when the service is ready; vanishes when it exits", max_kb=0),
 )
 BY_KIND = {spec.kind: spec for spec in KEYS}
+OFF_CONTRACT_KB = 64  # the limit on a key of no known kind (only the recorder sees those)
+
+
+def payload_limits(overrides: dict[str, int] | None = None) -> dict[str, int]:
+    """Kind -> largest payload accepted, in bytes: ``KeySpec.max_kb``, with ``overrides``
+    (kind -> KiB, e.g. ``bus.max_payload_kb``) on top; a kind that is not one raises."""
+    kb = {s.kind: s.max_kb for s in KEYS if s.interaction != "liveliness"}
+    for kind, value in (overrides or {}).items():
+        if kind not in kb:
+            raise KeyExprError(f"{kind!r} is not a key kind with payloads (known: "
+                               f"{', '.join(kb)})", kind)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise KeyExprError(f"must be a positive number of KiB, got {value!r}", kind)
+        kb[kind] = value
+    return {kind: n * 1024 for kind, n in kb.items()}
+
+
+def kind_of(key: str) -> str:
+    """The kind chunk of a concrete key (``""`` if it is not under ``ROOT``); no validation,
+    cheap enough for a transport callback."""
+    parts = key.split("/", 4)
+    return parts[3] if len(parts) > 3 and parts[0] == PREFIX and parts[1] == VERSION else ""
 
 
 @dataclass(frozen=True)
@@ -223,7 +251,8 @@ def parse(key: str) -> ParsedKey:
 
 def render_key_table() -> str:
     """The README's key table (markdown), generated from ``KEYS``."""
-    rows = ["| key | message | interaction | direction | QoS |", "|---|---|---|---|---|"]
+    rows = ["| key | message | interaction | direction | QoS | max payload |",
+            "|---|---|---|---|---|---|"]
     for s in KEYS:
         msg = f"`{s.message}` -> `{s.reply}`" if s.reply else (
             f"`{s.message}`" if s.message != "-" else "(token, no payload)")
@@ -234,5 +263,8 @@ def render_key_table() -> str:
                                                                      else "")
         if s.note:
             qos += f" ({s.note})"
-        rows.append(f"| `{s.pattern}` | {msg} | {s.interaction} | {s.direction} | {qos} |")
+        size = "-" if not s.max_kb else (f"{s.max_kb // 1024} MiB" if s.max_kb >= 1024
+                                         else f"{s.max_kb} KiB")
+        rows.append(f"| `{s.pattern}` | {msg} | {s.interaction} | {s.direction} | {qos} | "
+                    f"{size} |")
     return "\n".join(rows) + "\n"

@@ -2,8 +2,10 @@
 
 Every message is a msgpack map with a ``type`` tag (e.g. ``"belief"``) and a ``header``. Arrays
 are maps ``{dtype, shape, data}`` (see ``codec``). Fields are never retyped; a new field gets a
-default so older messages still decode. ``__post_init__`` validates values on construction and
-on decoding, raising ``ContractError`` naming the field.
+default, so older messages still decode, and bumps ``SCHEMA_VERSION``. A receiver refuses, by
+name, a field it does not know and a header whose ``schema`` is newer than its own (it cannot
+know what the new fields mean). ``__post_init__`` validates values on construction and on
+decoding, raising ``ContractError`` naming the field.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from shared.contract.model_check import check_model_reply
 SCHEMA_VERSION = 1
 
 
-class Header(msgspec.Struct, kw_only=True):
+class Header(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     schema: int  # contract revision within @v1 (new fields with defaults bump it)
     robot: str
     episode: int  # episode number (0 before the first episode)
@@ -34,6 +36,9 @@ class Header(msgspec.Struct, kw_only=True):
     def __post_init__(self):
         if isinstance(self.schema, bool) or not isinstance(self.schema, int) or self.schema < 1:
             raise ContractError("schema", f"must be an integer >= 1, got {self.schema!r}")
+        if self.schema > SCHEMA_VERSION:
+            raise ContractError("schema", f"schema {self.schema} is newer than this side "
+                                f"speaks (1 to {SCHEMA_VERSION})", "unsupported_schema")
         chunk(self.robot, "robot")
         for f in ("episode", "step", "seq", "stamp_ns"):
             v.non_negative_int(f, getattr(self, f))
@@ -46,14 +51,14 @@ def header(robot: str, source: str, episode: int = 0, step: int = 0, seq: int = 
                   stamp_ns=time.time_ns(), source=source)
 
 
-class Message(msgspec.Struct, kw_only=True, tag_field="type"):
+class Message(msgspec.Struct, kw_only=True, tag_field="type", forbid_unknown_fields=True):
     header: Header
     # Field paths holding action / modality names, checked against a world/model by codec.
     ACTION_FIELDS: ClassVar[tuple[str, ...]] = ()
     MODALITY_FIELDS: ClassVar[tuple[str, ...]] = ()
 
 
-class Gain(msgspec.Struct, array_like=True):
+class Gain(msgspec.Struct, array_like=True, forbid_unknown_fields=True):
     """An estimate with its Monte Carlo standard error; on the wire ``[value, stderr]``."""
 
     value: float
@@ -64,8 +69,10 @@ class Gain(msgspec.Struct, array_like=True):
         v.number("stderr", self.stderr, minimum=0.0)
 
 
-class ErrorInfo(msgspec.Struct, kw_only=True):
-    code: str  # bad_request | unknown_name | too_large | model_mismatch | unavailable | internal
+class ErrorInfo(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    # bad_request | unknown_name | too_large | model_mismatch | unsupported_schema |
+    # wrong_robot | unavailable | internal
+    code: str
     field: str = ""
     message: str
 
@@ -139,7 +146,7 @@ class Features(Message, tag="features"):
         self.counts = v.counts("counts", self.counts)
 
 
-class BeliefState(msgspec.Struct, kw_only=True):
+class BeliefState(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     """What a planner needs of a belief (mirrors ``shared.model.params.Belief``)."""
 
     observed: list[str]
@@ -255,6 +262,8 @@ class PosteriorQuery(Message, tag="posterior_query"):
         if self.observation is not None:
             self.observation = _bags("observation", self.observation)
         v.non_negative_int("seed", self.seed)
+        if self.n_samples is not None and (v.non_negative_int("n_samples", self.n_samples) < 1):
+            raise ContractError("n_samples", "must be >= 1")
 
 
 class PosteriorReply(_Reply, tag="posterior_reply"):

@@ -33,6 +33,7 @@ import numpy as np
 
 from shared.contract import keys
 from shared.contract import messages as m
+from shared.contract.limits import check_structure
 
 PROFILE = "saguri"
 MESSAGE_ENCODING = "msgpack"
@@ -89,10 +90,12 @@ _peek = msgspec.msgpack.Decoder(_Peek)
 
 
 def peek_header(payload: bytes) -> m.Header | None:
-    """The header of a contract message without decoding its body; None if undecodable."""
+    """The header of a contract message without decoding its body; None if undecodable (any
+    bytes: nesting and sizes are checked before msgspec skips over the body)."""
     try:
+        check_structure(payload)
         return _peek.decode(payload).header
-    except (msgspec.DecodeError, msgspec.ValidationError, ValueError):
+    except Exception:  # noqa: BLE001 - whatever the bytes, the recorder records and goes on
         return None
 
 

@@ -18,13 +18,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import msgspec
-
 from shared.agentconfig import AgentConfig
 from shared.bus.base import QueryError
 from shared.bus.service import Service, versions
 from shared.config import ConfigError, as_dict
-from shared.contract import encode, keys
+from shared.contract import ContractError, decode, encode, keys
 from shared.contract import messages as m
 from shared.recording import RunWriter
 from shared.recording.format import run_id
@@ -73,12 +71,9 @@ def run_versions() -> dict[str, str]:
     return out
 
 
-class _ModelId(msgspec.Struct):
-    model_id: str = ""
-
-
-_model_id = msgspec.msgpack.Decoder(_ModelId)
 _MODEL_KINDS = {"status", "belief", "decision"}
+MAX_MODELS = 16  # model ids fetched and attached per run (each costs queries to inference)
+MAX_SEEDS = 100_000  # episode seeds kept for the end record
 
 
 class Recorder(Service):
@@ -158,16 +153,20 @@ class Recorder(Service):
             return
         if parsed.kind == "episode":
             try:
-                ev = msgspec.msgpack.decode(payload)
-                self.seeds[str(ev["header"]["episode"])] = int(ev["seed"])
-            except (msgspec.DecodeError, KeyError, TypeError, ValueError):
-                pass
+                ev = decode(payload, m.EpisodeEvent)
+            except ContractError:
+                return
+            if len(self.seeds) < MAX_SEEDS:
+                self.seeds[str(ev.header.episode)] = ev.seed
         elif parsed.kind in _MODEL_KINDS and self.cfg.recorder.fetch_models:
             try:
-                mid = _model_id.decode(payload).model_id
-            except (msgspec.DecodeError, msgspec.ValidationError):
+                mid = decode(payload, m.MESSAGE_TYPES[parsed.spec.message]).model_id
+            except ContractError:
                 return
             if mid and mid not in self._models:
+                if len(self._models) >= MAX_MODELS:
+                    self.counters["models_not_fetched"] += 1
+                    return
                 self._models[mid] = {"robot": parsed.robot, "tries": 0, "next": 0.0}
 
     def tick(self) -> None:
