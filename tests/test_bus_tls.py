@@ -4,7 +4,6 @@ ACL of deploy/zenoh/router-tls.json5, with certificates from deploy/gen-certs.sh
 from __future__ import annotations
 
 import json
-import queue
 import subprocess
 import time
 from pathlib import Path
@@ -64,50 +63,109 @@ def _planner(certs: Path, tls: str) -> BusConfig:
                      cfg=_tls(certs, "planner"))
 
 
-def _received(q: queue.Queue, timeout=0.5) -> list[str]:
-    out, deadline = [], time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        try:
-            out.append(q.get(timeout=0.05))
-        except queue.Empty:
-            pass
-    return out
+def _until(condition, what: str, timeout: float = 15.0, every=None):
+    """Wait for ``condition()`` (calling ``every()`` between tries, e.g. to publish a probe)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        if every is not None:
+            every()
+        time.sleep(0.02)
+
+
+class Inbox:
+    """What a subscription received, as (key, payload) pairs."""
+
+    def __init__(self):
+        self.got: list[tuple[str, bytes]] = []
+
+    def __call__(self, key: str, payload: bytes) -> None:
+        self.got.append((key, payload))
+
+    def has(self, key: str, payload: bytes) -> bool:
+        return (key, payload) in self.got
+
+    def without(self, payload: bytes) -> list[tuple[str, bytes]]:
+        return [kp for kp in self.got if kp[1] != payload]
+
+
+def _answered(bus, key: str, want: bytes) -> bool:
+    try:
+        return bus.query(key, b"q", 1) == [want]
+    except QueryError:
+        return False  # the queryable's declaration is still on its way
 
 
 def test_planner_certificate_may_only_act_as_a_planner(certs, secure_router):
     tcp, tls = secure_router
-    local_got, planner_got = queue.Queue(), queue.Queue()
+    local_got, planner_got = Inbox(), Inbox()
     with ZenohBus.open(BusConfig(robot=ROBOT, connect=[tcp])) as local, \
             ZenohBus.open(_planner(certs, tls)) as planner:
-        local.subscribe(keys.robot_all(ROBOT), lambda k, p: local_got.put((k, p)))
-        planner.subscribe(keys.belief(ROBOT), lambda k, p: planner_got.put((k, p)))
-        planner.subscribe(keys.raw(ROBOT, "*"), lambda k, p: planner_got.put((k, p)))
+        local.subscribe(keys.robot_all(ROBOT), local_got)
+        planner.subscribe(keys.belief(ROBOT), planner_got)
+        planner.subscribe(keys.raw(ROBOT, "*"), planner_got)
         planner.serve(keys.plan(ROBOT), lambda q: (q.reply(b"plan-ok"), q.drop()))
         local.serve(keys.model(ROBOT), lambda q: (q.reply(b"model-ok"), q.drop()))
         local.serve(keys.posterior(ROBOT), lambda q: (q.reply(b"posterior"), q.drop()))
         token = planner.token(keys.alive(ROBOT, "planner", "remote"))  # noqa: F841 - keep it
-        time.sleep(0.5)
-        # Allowed: what a planner does.
-        assert local.query(keys.plan(ROBOT), b"q", 3) == [b"plan-ok"]
-        assert planner.query(keys.model(ROBOT), b"q", 3) == [b"model-ok"]
-        planner.publish(keys.decision(ROBOT), b"d")
+        # Every declaration has reached the other side: probes get through, queries answered.
+        probe = b"probe"
+        _until(lambda: planner_got.has(keys.belief(ROBOT), probe), "the planner's subscription",
+               every=lambda: local.publish(keys.belief(ROBOT), probe))
+        _until(lambda: local_got.has(keys.decision(ROBOT), probe), "the local subscription",
+               every=lambda: planner.publish(keys.decision(ROBOT), probe))
+        _until(lambda: _answered(local, keys.plan(ROBOT), b"plan-ok"), "the plan queryable")
+        _until(lambda: _answered(planner, keys.model(ROBOT), b"model-ok"), "the model queryable")
+        _until(lambda: keys.alive(ROBOT, "planner", "remote") in local.alive(
+            keys.alive(ROBOT, "**")), "the planner's token")
+        # Allowed: what a planner does, every time (the router lets the planner learn the
+        # robot's subscriptions, else its session would not send past the first).
+        decisions = [b"d%d" % i for i in range(20)]
+        for d in decisions:
+            planner.publish(keys.decision(ROBOT), d)
         local.publish(keys.belief(ROBOT), b"b")
         local.publish(keys.raw(ROBOT, "look"), b"r")
-        assert keys.alive(ROBOT, "planner", "remote") in local.alive(keys.alive(ROBOT, "**"))
         # Denied: anything else.
         planner.publish(keys.raw(ROBOT, "look"), b"forged")
         planner.publish(keys.features(ROBOT, "v"), b"forged")
         with pytest.raises(QueryError):
             planner.query(keys.posterior(ROBOT), b"q", 1)
-        got_local = _received(local_got)
-        got_planner = _received(planner_got)
-    assert (keys.decision(ROBOT), b"d") in got_local
+        # The planner's status goes at the lowest priority, after everything above: once it
+        # is in, a forged sample would be in too. The robot's last sample marks the same for
+        # what the planner receives.
+        planner.publish(keys.status(ROBOT, "planner"), b"last")
+        local.publish(keys.belief(ROBOT), b"last")
+        _until(lambda: local_got.has(keys.status(ROBOT, "planner"), b"last"), "the last status")
+        _until(lambda: planner_got.has(keys.belief(ROBOT), b"last"), "the last belief")
+    got_local, got_planner = local_got.without(probe), planner_got.without(probe)
+    assert [p for k, p in got_local if k == keys.decision(ROBOT)] == decisions
     assert (keys.raw(ROBOT, "look"), b"forged") not in got_local
     assert (keys.features(ROBOT, "v"), b"forged") not in got_local
     # The planner sees beliefs, never the robot's raw data (only its own forged sample,
     # which a session always delivers to its own subscribers).
-    assert sorted(got_planner) == [(keys.belief(ROBOT), b"b"), (keys.raw(ROBOT, "look"),
-                                                                  b"forged")]
+    assert sorted(got_planner) == [(keys.belief(ROBOT), b"b"), (keys.belief(ROBOT), b"last"),
+                                   (keys.raw(ROBOT, "look"), b"forged")]
+
+
+def test_a_message_over_the_routers_size_limit_is_dropped_not_fatal(certs, secure_router):
+    """deploy/zenoh/router-tls.json5 caps what the router reassembles just above the largest
+    payload a key accepts; a larger one from a TLS peer is dropped, the peer stays usable."""
+    import zenoh
+
+    limit = json.loads(zenoh.Config.from_file(str(REPO / "deploy" / "zenoh" / "router-tls.json5"))
+                       .get_json("transport/link/rx/max_message_size"))
+    assert max(keys.payload_limits().values()) < limit < 2**30  # zenoh's default: 1 GiB
+    tcp, tls = secure_router
+    local_got = Inbox()
+    with ZenohBus.open(BusConfig(robot=ROBOT, connect=[tcp])) as local, \
+            ZenohBus.open(_planner(certs, tls)) as planner:
+        local.subscribe(keys.decision(ROBOT), local_got)
+        _until(lambda: local_got.got, "the subscription",
+               every=lambda: planner.publish(keys.decision(ROBOT), b"probe"))
+        planner.publish(keys.decision(ROBOT), b"x" * (limit + 1024))
+        planner.publish(keys.decision(ROBOT), b"small")
+        _until(lambda: local_got.has(keys.decision(ROBOT), b"small"), "the small one after")
+    assert all(len(p) < limit for _, p in local_got.got)
 
 
 def test_unknown_certificates_cannot_connect(certs, stranger, secure_router):
