@@ -14,6 +14,7 @@ BENCHES = {
     "loop": "services.bench.loop",
     "record": "services.bench.record",
     "scale": "services.bench.scale",
+    "faults": "services.bench.faults",
     # name: module
 }
 

@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from services.launcher.spec import LaunchSpec, ProcessSpec
 from shared.bus.base import QueryError
@@ -46,9 +47,12 @@ class Running:
 
 
 class Launcher:
-    def __init__(self, spec: LaunchSpec, stable_s: float = 10.0):
+    def __init__(self, spec: LaunchSpec, stable_s: float = 10.0, log_dir: Path | None = None):
+        """``log_dir``: each process's output goes to ``<log_dir>/<name>.log`` instead of
+        this process's stdout (prefixed)."""
         self.spec = spec
         self.stable_s = stable_s  # a process up this long gets its backoff reset
+        self.log_dir = log_dir
         self.procs = [Running(p) for p in spec.processes]
         self.bus: ZenohBus | None = None
         self._alive: set[str] = set()
@@ -67,16 +71,24 @@ class Launcher:
     def _spawn(self, r: Running) -> None:
         env = {**os.environ, "SAGURI_INSTANCE": r.spec.name, "PYTHONUNBUFFERED": "1",
                **r.spec.env}
+        out = subprocess.PIPE
+        if self.log_dir is not None:
+            out = open(Path(self.log_dir) / f"{r.spec.name}.log", "ab")  # noqa: SIM115
         try:
             # Never fork a process holding a session: subprocess execs at once in the child.
-            r.popen = subprocess.Popen(list(r.spec.argv), stdout=subprocess.PIPE,
+            r.popen = subprocess.Popen(list(r.spec.argv), stdout=out,
                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                        env=env, start_new_session=True)
         except OSError as e:
             raise LaunchError(f"cannot start {r.spec.name}: {e}") from None
+        finally:
+            if out is not subprocess.PIPE:
+                out.close()  # the child holds its own descriptor
         r.started, r.ready, r.next_start = time.monotonic(), False, None
-        r.reader = threading.Thread(target=self._pump, args=(r.spec.name, r.popen), daemon=True)
-        r.reader.start()
+        if out is subprocess.PIPE:
+            r.reader = threading.Thread(target=self._pump, args=(r.spec.name, r.popen),
+                                        daemon=True)
+            r.reader.start()
         say("launch", f"started {r.spec.name} (pid {r.popen.pid}): {' '.join(r.spec.argv)}")
 
     @staticmethod
