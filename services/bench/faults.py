@@ -240,8 +240,8 @@ def run(args) -> int:
     data = Path(args.data) if args.data else default_data_dir()
     model = Path(args.model) if args.model else tmp / "model"
     if not args.model:
-        from services.cli.train import train
         from shared.agentconfig import WorldConfig
+        from sim.training import train
 
         train(model, WorldConfig(kind="dataset", data=str(data)), seed=0, iters=60, chains=1,
               progress=False)
