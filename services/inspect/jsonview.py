@@ -59,7 +59,11 @@ def _is_array(obj) -> bool:
 
 def raw_json(payload: bytes, max_items: int = MAX_ITEMS) -> Any:
     """Any msgpack payload as JSON values: wire arrays summarised like ``summarise`` when
-    they are well formed, other bytes as base64. Raises ``ValueError`` if it is not msgpack."""
+    they are well formed, other bytes as base64. Raises ``ValueError`` if it is not msgpack
+    (or nests deeper, or holds more values, than any contract message: ``limits``)."""
+    from shared.contract.limits import check_structure
+
+    check_structure(payload)  # a ContractError, i.e. a ValueError, naming the limit
     try:
         obj = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as e:  # msgpack raises several unrelated types
