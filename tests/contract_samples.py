@@ -39,7 +39,11 @@ def samples(robot: str = "test_bot", source: str = "tests/p0") -> dict[str, m.Me
                      beta=np.array([0.45, 0.45, 0.1]), lam=1.0, weights=np.array([100.0, 50.0]),
                      n_features=np.array([100, 50]), action_modality={"look": "v"}),
     ]
-    return {type(x).__name__: x for x in out}
+    by_name = {type(x).__name__: x for x in out}
+    by_name["ServedQuery"] = m.ServedQuery(header=h, kind="plan", client="cli/query",
+                                           query=by_name["PlanQuery"],
+                                           reply=by_name["PlanReply"])
+    return by_name
 
 
 def equal(a, b) -> bool:

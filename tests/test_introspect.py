@@ -12,6 +12,7 @@ from bus_fixtures import REPO, saguri_argv
 
 from shared.contract import keys
 from shared.model.params import ModelParams
+from shared.recording import RunReader
 
 pytestmark = pytest.mark.integration
 ROBOT = "intro_bot"
@@ -155,6 +156,24 @@ def test_info_summarises_the_recorded_run(stack):
         mine = [d.action for d in stack["decisions"] if d.header.episode == e["episode"]
                 and d.action]
         assert e["actions"] == mine and e["initial"] == ["look"]
+    # the queries of the tests above, on their own channels: who asked what
+    assert chans[keys.served(ROBOT, "plan")]["count"] == 1
+    assert chans[keys.served(ROBOT, "posterior")]["count"] == 2
+    records = RunReader(stack["run"]).read_all()
+    served = [r.decode() for r in records if r.key == keys.served(ROBOT, "posterior")]
+    assert [s.client for s in served] == ["cli/query", ""]  # the second did not validate
+    assert served[0].reply.ok and served[0].query.observation["v"].sum() == 30
+    assert served[1].query is None and served[1].reply.error.field == "observation.v"
+    # heartbeats: one per instance per 10 s, plus every change of state
+    beats: dict[str, list] = {}
+    for r in records:
+        if "/status/" in r.key:
+            beats.setdefault(r.decode().instance, []).append((r.log_time_ns, r.decode().state))
+    assert set(beats) >= {"planner", "inference", "simdriver", "features"}
+    for kept in beats.values():
+        for (t0, s0), (t1, s1) in zip(kept, kept[1:], strict=False):
+            assert s1 != s0 or t1 - t0 >= 10 * 10**9
+    assert ("done" in {s for _, s in beats["simdriver"]})
     text = saguri("info", str(stack["run"]))
     assert text.returncode == 0 and "saguri.v1.Decision" in text.stdout
     assert "object09" in text.stdout

@@ -132,11 +132,13 @@ class Service:
 
     def serve(self, key: str, query_type: type[m.Message], reply_type: type[m._Reply],
               handler: Callable[[Any], m._Reply],
-              known: Known | Callable[[], Known | None] | None = None) -> None:
+              known: Known | Callable[[], Known | None] | None = None,
+              record: bool = False) -> None:
         """``handler(query) -> reply`` runs on the loop. Every query gets exactly one reply:
         the handler's, or an error reply (bad input names the field; a handler exception is
-        an ``internal`` error); then it is dropped. The service keeps serving."""
-        entry = (query_type, reply_type, handler, known)
+        an ``internal`` error); then it is dropped. The service keeps serving. ``record``:
+        each query and its reply are also published as a ``ServedQuery`` (``keys.served``)."""
+        entry = (query_type, reply_type, handler, known, keys.parse(key).kind if record else "")
         self.own(self.bus.serve(key, lambda q: self._enqueue(("query", q, entry))))
 
     def publish(self, key: str, msg: m.Message) -> None:
@@ -206,7 +208,8 @@ class Service:
         self._run_handler(handler, key, msg, key)
 
     def _on_query(self, query, entry) -> None:
-        query_type, reply_type, handler, known = entry
+        query_type, reply_type, handler, known, served = entry
+        msg = None
         try:
             try:
                 msg = decode(query.payload, query_type, self._known(known),
@@ -222,16 +225,22 @@ class Service:
                 self.counters["queries_ok"] += 1
             except ContractError as e:
                 self.faults.note("queries_rejected", query.key, e.code, str(e))
-                payload = encode(reply_type(header=self.header(), error=m.ErrorInfo(
-                    code=e.code, field=e.field, message=str(e))))
+                reply = reply_type(header=self.header(), error=m.ErrorInfo(
+                    code=e.code, field=e.field, message=str(e)))
+                payload = encode(reply)
             except Exception as e:  # noqa: BLE001 - a handler bug: an internal error reply
                 self.faults.note("queries_failed", query.key, type(e).__name__,
                                  f"query handler failed: {type(e).__name__}: {e}", e)
-                payload = encode(reply_type(header=self.header(), error=m.ErrorInfo(
-                    code="internal", message=f"{type(e).__name__}: {e}")))
+                reply = reply_type(header=self.header(), error=m.ErrorInfo(
+                    code="internal", message=f"{type(e).__name__}: {e}"))
+                payload = encode(reply)
             query.reply(payload)
         finally:
             query.drop()  # whatever happened (else its caller waits for the timeout)
+        if served:
+            self.publish(keys.served(self.robot, served), m.ServedQuery(
+                header=self.header(reply.header.episode, reply.header.step), kind=served,
+                reply=reply, query=msg, client=msg.header.source if msg else ""))
 
     def _limit(self, key: str) -> int:
         return self.limits.get(keys.kind_of(key), keys.OFF_CONTRACT_KB * 1024)

@@ -131,6 +131,10 @@ def model(robot: str) -> str:
     return _key(robot, "model")
 
 
+def served(robot: str, kind: str) -> str:
+    return _key(robot, "served", _detail(kind, "query kind"))
+
+
 def alive(robot: str, service: str = "*", instance: str = "*") -> str:
     if service == "**":
         return _key(robot, "alive", "**")
@@ -192,6 +196,9 @@ KEYS: tuple[KeySpec, ...] = (
             max_kb=8192),
     KeySpec("model", f"{_P}/model", "ModelQuery", "query", "planner, any client -> inference",
             priority="data", reply="ModelReply", max_kb=16384),
+    KeySpec("served", f"{_P}/served/<query>", "ServedQuery", "pub/sub",
+            "planner, inference -> recorder", priority="data_low", max_kb=16384,
+            note="each plan/posterior query answered, with its reply: who asked what"),
     KeySpec("alive", f"{_P}/alive/<service>/<instance>", "-", "liveliness",
             "every service -> launcher, any client", congestion="-", priority="-",
             note="declared when the service is ready; vanishes when it exits", max_kb=0),

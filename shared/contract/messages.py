@@ -296,8 +296,22 @@ class ModelReply(_Reply, tag="model_reply"):
             check_model_reply(self)
 
 
+class ServedQuery(Message, tag="served_query"):
+    """A query a service answered and the reply it sent, published so that a recording shows
+    who asked what (``keys.served``). ``query`` is None when the query did not decode (its
+    reply is then the error naming why)."""
+
+    kind: str  # the query's key kind: "plan", "posterior"
+    reply: PlanReply | PosteriorReply
+    client: str = ""  # the query header's source, "" if it did not decode
+    query: PlanQuery | PosteriorQuery | None = None
+
+    def __post_init__(self):
+        chunk(self.kind, "kind")
+
+
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.__name__: cls
     for cls in (EpisodeEvent, RawSensing, Features, BeliefMsg, Decision, Status, PlanQuery,
-                PlanReply, PosteriorQuery, PosteriorReply, ModelQuery, ModelReply)
+                PlanReply, PosteriorQuery, PosteriorReply, ModelQuery, ModelReply, ServedQuery)
 }

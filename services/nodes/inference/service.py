@@ -47,7 +47,7 @@ class InferenceService(Service):
         self.subscribe(keys.features(self.robot, "*"), m.Features, self.on_features,
                        self.known)
         self.serve(keys.posterior(self.robot), m.PosteriorQuery, m.PosteriorReply,
-                   self.on_posterior, self.known)
+                   self.on_posterior, self.known, record=True)
         self.serve(keys.model(self.robot), m.ModelQuery, m.ModelReply, self.on_model)
 
     # -- the loop ------------------------------------------------------------------------------

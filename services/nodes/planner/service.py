@@ -48,7 +48,7 @@ class PlannerService(Service):
         self.subscribe(keys.belief(self.robot), m.BeliefMsg, self.on_belief,
                        lambda: self.known)
         self.serve(keys.plan(self.robot), m.PlanQuery, m.PlanReply, self.on_plan,
-                   lambda: self.known)
+                   lambda: self.known, record=True)
         warm_up(self.params, gains=True)
         log.info("model %s, policy %s", self.model_id, pc.policy)
 

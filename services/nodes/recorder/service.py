@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from services.nodes.recorder.throttle import StatusThrottle
 from shared.agentconfig import AgentConfig
 from shared.bus.base import QueryError
 from shared.bus.service import Service, versions
@@ -43,6 +44,7 @@ class RecorderSection:
     compression: str = "zstd"  # zstd | lz4 | none
     queue_size: int = 65536  # messages buffered between zenoh and the writer
     fetch_models: bool = True  # attach each model seen (asked of inference)
+    status_period_s: float = 10.0  # heartbeats kept per service instance (0: all), see throttle
 
 
 @dataclass
@@ -92,6 +94,9 @@ class Recorder(Service):
         if rc.chunk_kb < 1 or rc.flush_s <= 0 or rc.rotate_mb < 0 or rc.queue_size < 1:
             raise ConfigError("recorder: chunk_kb >= 1, flush_s > 0, rotate_mb >= 0 and "
                               "queue_size >= 1 needed")
+        if rc.status_period_s < 0:
+            raise ConfigError(f"recorder.status_period_s: must be >= 0 (0 keeps every "
+                              f"heartbeat), got {rc.status_period_s}")
         super().__init__(cfg, bus, inbox_size=rc.queue_size)
         try:
             self.run_id = run_id(rc.run_id)
@@ -99,6 +104,7 @@ class Recorder(Service):
             raise ConfigError(f"recorder.run_id: {e}") from None
         self.path = Path(rc.path) if rc.path else Path(rc.dir) / f"{self.run_id}.mcap"
         self.config_file, self.sets = config_file, list(sets)
+        self.throttle = StatusThrottle(rc.status_period_s)
         self.writer: RunWriter | None = None
         self._models: dict[str, dict] = {}  # model id -> {"robot", "tries", "next"}
         self.seeds: dict[str, int] = {}
@@ -144,6 +150,9 @@ class Recorder(Service):
         log.info("recording %s to %s", ", ".join(rc.keys), self.path)
 
     def _record(self, key: str, payload: bytes, t_ns: int) -> None:
+        if not self.throttle.keep(key, payload, t_ns):
+            self.counters["heartbeats_skipped"] += 1
+            return
         self.writer.write(key, payload, t_ns)
         self.counters["recorded"] += 1
         self.counters["recorded_bytes"] += len(payload)
