@@ -33,6 +33,8 @@ def test_everything_else_is_kept():
     assert all(th.keep(d, b"x", t) for t in range(5))
     assert all(th.keep("other/key", b"x", t) for t in range(5))
     assert all(th.keep(keys.status("r", "p"), b"\xc1", t) for t in range(3))  # undecodable
+    deep = b"\x81\xa1a" * 10000 + b"\xc0"  # a RecursionError for a plain msgpack decoder
+    assert all(th.keep(keys.status("r", "p"), deep, t) for t in range(3))
     assert all(StatusThrottle(0).keep(keys.status("r", "planner"), beat("a"), t)
                for t in range(5))
 

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import msgspec
 
-from shared.contract import keys
+from shared.contract import ContractError, keys
+from shared.contract.limits import check_structure
 
 
 class _Beat(msgspec.Struct):
@@ -33,8 +34,9 @@ class StatusThrottle:
         except keys.KeyExprError:
             return True
         try:
+            check_structure(payload)  # before msgspec skips over the fields it does not want
             beat = _beat.decode(payload)
-        except (msgspec.DecodeError, msgspec.ValidationError):
+        except (ContractError, msgspec.DecodeError, msgspec.ValidationError):
             return True  # an undecodable heartbeat is recorded as it came
         ident = (key, beat.instance)
         last = self._last.get(ident)
