@@ -101,8 +101,9 @@ def _live_latency(bus, world, episodes: int) -> dict:
             "decision_latency_ms_p99": float(np.percentile(lat, 99)),
             "decisions_per_s_live": len(lat) / wall,
             "first_decision_ms": lat[0], "first_decision_vs_median": lat[0] / med,
+            "first_decision_of_episode_ms_median": statistics.median(firsts),
             "first_decision_of_episode_ms_max": max(firsts),
-            "first_decision_of_episode_vs_median": max(firsts) / med,
+            "first_decision_of_episode_vs_median": statistics.median(firsts) / med,
             "planner_compute_ms_median": statistics.median(compute), "n_decisions": len(lat)}
 
 

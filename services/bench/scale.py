@@ -101,15 +101,44 @@ def ig_vs_k(runs: int) -> dict:
     out["max_particles"] = MAX_PARTICLES
     out["capped_ms"] = [_median_ms(lambda i, k=k: information_gain(parts[k], phi, 200, seed=i),
                                    runs) for k in ks]
-    many = parts[big]
-    full = [information_gain(many, phi, 200, seed=s, max_particles=0) for s in range(2)]
-    cap = [information_gain(many, phi, 200, seed=s) for s in range(2)]
-    out["cap_error"] = {
-        "K": big, "full": [g.value for g in full], "full_stderr": [g.stderr for g in full],
-        "capped": [g.value for g in cap], "capped_stderr": [g.stderr for g in cap],
-        "max_abs_difference": max(abs(a.value - b.value) for a, b in zip(full, cap,
-                                                                          strict=True))}
+    out["cap_error"] = cap_error(big)
     return out
+
+
+def cap_error(k: int, caps=(1024, 2048, 4096), seeds=(0, 1, 2)) -> dict:
+    """The capped estimate against the full one on a recognition posterior of K = k particles
+    (one 200-feature look at an object of category 0 of the 20-category synthetic model): for
+    every cap and seed, the difference and the two standard errors, per candidate modality."""
+    from services.bench.ig_timing import synthetic_model
+    from shared.model.infogain import information_gains
+    from shared.model.recognition import recognize
+    params, rng = synthetic_model(n_mod=4, seed=6)
+    look = {params.modalities[0]: rng.multinomial(200, params.phi[0][0])}
+    belief = recognize(params, look, n_samples=k, seed=0)
+    cands = params.modalities[1:]
+    rows = []
+    for seed in seeds:
+        full = information_gains(belief, params, cands, seed, max_particles=0)
+        for cap in caps:
+            capped = information_gains(belief, params, cands, seed, max_particles=cap)
+            rows += [{"cap": cap, "seed": seed, "modality": m, "full": full[m].value,
+                      "full_stderr": full[m].stderr, "capped": capped[m].value,
+                      "capped_stderr": capped[m].stderr} for m in cands]
+    by_cap = {}
+    for cap in caps:
+        mine = [r for r in rows if r["cap"] == cap]
+        by_cap[str(cap)] = {
+            "max_abs_difference": max(abs(r["capped"] - r["full"]) for r in mine),
+            "max_difference_in_capped_stderrs": max(abs(r["capped"] - r["full"])
+                                                    / r["capped_stderr"] for r in mine),
+            "same_choice": all(
+                max(cands, key=lambda m, s=s: next(r["capped"] for r in mine
+                                                   if r["seed"] == s and r["modality"] == m))
+                == max(cands, key=lambda m, s=s: next(r["full"] for r in mine
+                                                      if r["seed"] == s and r["modality"] == m))
+                for s in seeds)}
+    return {"K": k, "distinct_particles": int(len(np.unique(belief.particles, axis=0))),
+            "by_cap": by_cap, "estimates": rows}
 
 
 def ig_vs_categories(runs: int) -> dict:
@@ -196,7 +225,7 @@ def gibbs_vs_objects(runs: int) -> dict:
     for n in ns:
         X, types = _scale_corpus(n)
         tokens.append(n * 4 * 50)
-        sweeps = max(5, math.ceil(3e6 / tokens[-1]))  # >= ~0.3 s of sweeps per run
+        sweeps = max(3, math.ceil(1e6 / tokens[-1]))  # >= ~0.1 s of sweeps per run
         ours.append(_ours_sweep_s(X, types, runs, sweeps))
         theirs.append(tokens[-1] / _tomotopy_tokens_per_s(_docs(X), runs, sweeps, burnin=10)[0])
     sweep_ms = [1000 * t for t in ours]

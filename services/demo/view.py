@@ -84,6 +84,7 @@ def rows(collector: Collector, meta: dict) -> list[dict]:
                     "actions": [(a, None) for a in start.initial] + chosen,
                     "top2": [(k, mass[k]) for k in top], "correct": top[0] == truth,
                     "ms": float(np.mean([d.compute_ms for d in ds])) if ds else 0.0,
+                    "decision_ms": [d.compute_ms for d in ds],
                     "stop": ds[-1].reason if ds else "", "seed": start.seed})
     return out
 
@@ -106,4 +107,10 @@ def print_report(collector: Collector, meta: dict, timings: dict) -> None:
     mean_actions = float(np.mean([len(r["actions"]) for r in table])) if n else 0.0
     print(f"\naccuracy {acc:.2f} ({sum(r['correct'] for r in table)}/{n}); mean actions per "
           f"object {mean_actions:.2f} (of 4, including the initial look)")
+    every = [x for r in table for x in r["decision_ms"]]
+    firsts = [r["decision_ms"][0] for r in table if r["decision_ms"]]
+    if every:
+        print(f"planner time per decision: median {np.median(every):.1f} ms; first of an "
+              f"episode: median {np.median(firsts):.1f} ms, the very first "
+              f"{firsts[0]:.1f} ms, max {max(firsts):.1f} ms")
     print("time: " + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()))

@@ -172,12 +172,14 @@ def information_gain(particles, phi_m, n_features, seed: int,
     return _joint_gain(particles, [phi], [n], seed)
 
 
-# Above this many particles an estimate uses a seeded uniform subsample of this many: eq. (3)
-# costs O(K^2 V) and its K^2 term dominates from K ~ 300 (``saguri bench scale``); with the
-# cap the cost grows as O(K) (the subsample) and the estimate is eq. (3) at K = MAX_PARTICLES
-# on particles drawn from the same posterior: its reported standard error is that of
-# MAX_PARTICLES terms, and its difference from the full-K estimate is measured in the bench.
-MAX_PARTICLES = 4096
+# Above this many particles an estimate uses a seeded uniform subsample of this many. Eq. (3)
+# costs O(K D V) (D distinct particles, up to K), the hypothetical draws O(K V (C + N)): the
+# K D term dominates from K ~ 1000 (``saguri bench scale``). Capped, the cost stops growing;
+# the estimate is eq. (3) at K = MAX_PARTICLES on particles of the same posterior, with the
+# standard error of MAX_PARTICLES terms. Measured on a 10,000-particle recognition posterior
+# (bench scale, ``cap_error``): within 0.03 nats and 1.5 standard errors of the full estimate,
+# the same action chosen.
+MAX_PARTICLES = 2048
 
 
 def _particles_of(belief_or_particles, seed: int = 0, max_particles: int | None = None):
