@@ -40,11 +40,12 @@ def synthetic_model(n_cat=20, vocab=25, n_mod=20, seed=1):
 
 def ig_numbers(runs: int) -> dict:
     """IG ms per modality by K and one 20-modality greedy step (20 categories, 25 bins), for
-    the default policy (``auto``: threads = free cores), ``all`` numba threads and one."""
+    the default policy (``auto``: threads = free cores), ``all`` numba threads and one. K
+    above ``MAX_PARTICLES`` is estimated on that many, as the planner does."""
     import numba
 
     from shared.model import cores
-    from shared.model.infogain import information_gain, information_gains
+    from shared.model.infogain import MAX_PARTICLES, information_gain, information_gains
     params, rng = synthetic_model()
     phi, mods, n_mod = params.phi, params.modalities, len(params.modalities)
     parts = {k: rng.dirichlet(np.full(params.n_categories + 1, 0.3), size=k) for k in K_VALUES}
@@ -60,7 +61,8 @@ def ig_numbers(runs: int) -> dict:
             fn(0)  # compile / load
             t = {suffix: [] for suffix, _ in POLICIES}
             for i in range(n_runs):
-                for suffix, pol in POLICIES:
+                # the order rotates: no column always runs right after another
+                for suffix, pol in POLICIES[i % 3:] + POLICIES[:i % 3]:
                     cores.set_policy(pol)
                     t0 = time.perf_counter()
                     fn(i)
@@ -69,6 +71,7 @@ def ig_numbers(runs: int) -> dict:
     finally:
         cores.set_policy(before)
     out = {"ig_threads": numba.get_num_threads(), "threading_layer": numba.threading_layer(),
+           "max_particles": MAX_PARTICLES,
            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", ""),
            "kernel_thread_policy": str(before), "ig_runs": ig_runs, "greedy_step_runs": step_runs}
     for suffix, _ in POLICIES:

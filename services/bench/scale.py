@@ -47,10 +47,11 @@ def fit_exponent(x, y) -> float:
 def _median_ms(fn, runs: int, warm: bool = True) -> float:
     if warm:
         fn(0)  # compile / load, caches
-    times = []
-    for i in range(runs):
+    times: list[float] = []
+    # fast calls run more often (up to 15 runs in 0.5 s): a steadier median on a busy host
+    while len(times) < runs or (len(times) < 15 and sum(times) < 0.5):
         t = time.perf_counter()
-        fn(i + 1)
+        fn(len(times) + 1)
         times.append(time.perf_counter() - t)
     return 1000 * statistics.median(times)
 
