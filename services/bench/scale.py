@@ -261,6 +261,7 @@ def recognition_vs_bag(runs: int) -> dict:
 
 def plot(sweep: dict, path: Path) -> None:
     import matplotlib
+    import matplotlib.ticker
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -278,6 +279,12 @@ def plot(sweep: dict, path: Path) -> None:
     ax.set_xlabel(sweep["x_label"])
     ax.set_ylabel("time per call (ms)" if "gibbs" not in sweep["name"] else "ms per sweep")
     ax.set_title(sweep["name"].replace("_", " "))
+    plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")  # 2000, not 2 x 10^3
+    ax.set_xticks(x)
+    ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(10, subs=(1.0, 2.0, 5.0)))
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(plain)
+        axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
