@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from services.bench.fleet import parse_robots
 from services.bench.load import add_load_argument, check_load, cpu_load, load_average
 from shared.bus.zconfig import free_loopback_port
 
@@ -178,6 +179,9 @@ def run(args) -> int:
     from sim.dataset_world import DatasetWorld
     from sim.training import train
 
+    if args.robots:
+        parse_robots(args.robots)  # a bad list fails before anything starts
+    check_load(args.load)
     tmp = Path(tempfile.mkdtemp(prefix="saguri-bench-"))
     model = Path(args.model) if args.model else tmp / "model"
     if not args.model:
@@ -233,7 +237,7 @@ def _report(result: dict, out) -> int:
 
 def _fleet(args, tmp: Path, endpoint: str, sets: list[str], world) -> dict:
     """R robots sharing a pool of 1, then 2 planners (services.bench.fleet)."""
-    from services.bench.fleet import PlannerCounters, measure, parse_robots
+    from services.bench.fleet import PlannerCounters, measure
     from services.launcher import Launcher, load_spec
     from shared.bus.zbus import ZenohBus
     from shared.config import BusConfig
