@@ -6,8 +6,10 @@ the leading term dominates):
 - IG time vs particles K (100..20,000; 20 categories, 25 bins, 200 features), uncapped, with
   its two parts (the hypothetical draws, O(K V (C + N)), and the eq. (3) terms, O(K^2 V)) and
   the planner's capped estimate (``infogain.MAX_PARTICLES``); ``k_squared_dominates_from`` is
-  the smallest K where the eq. (3) terms take more than half the time; ``cap_error`` the
-  capped estimate's difference from the full one at the largest K, against its stderr;
+  the smallest K where the eq. (3) terms take longer than the draws; ``cap_error`` compares
+  the capped estimates (caps 1024, 2048, 4096) with the full one on a recognition posterior of
+  K = 10,000 particles: differences in nats and in standard errors, and whether the chosen
+  action changes;
 - IG time vs categories (5..200) and vs codebook size V (25..1000), at K = 1000;
 - a greedy step (IG of every candidate) vs modalities (4..64), at K = 1000;
 - Gibbs sweep time vs objects (17..5,000; 4 modalities x 50 features), ours and tomotopy's HDP
