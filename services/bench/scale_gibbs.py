@@ -20,10 +20,11 @@ def _scale_corpus(n: int, n_mod=4, vocab=25, n_feat=50, n_types=21):
             for m in range(n_mod)}, types
 
 
-def _ours_sweep_s(X, types, runs: int, sweeps: int, burnin: int = 3) -> float:
-    """Seconds per steady-state sweep of our sampler's chain kernel (token sweep, block moves,
-    beta, joint log-likelihood: what ``MHDP.fit`` runs per sweep), started from the corpus's
-    types so that no initial transient is timed: time(burnin + sweeps) - time(burnin)."""
+def _ours_sweep_s(X, types, sweeps: int, burnin: int = 3):
+    """run -> seconds per steady-state sweep of our sampler's chain kernel (token sweep,
+    block moves, beta, joint log-likelihood: what ``MHDP.fit`` runs per sweep), started from
+    the corpus's types so that no initial transient is timed: time(burnin + sweeps) -
+    time(burnin)."""
     from shared.model.gibbs import run_chain
     mods = list(X)
     n_obj, vsz = len(types), np.array([X[m].shape[1] for m in mods], np.int64)
@@ -47,15 +48,15 @@ def _ours_sweep_s(X, types, runs: int, sweeps: int, burnin: int = 3) -> float:
                          max(2 * n_obj, n_obj + 32), n_iter, n_iter - 1, 1.0, 1.0, False,
                          prior, True)
 
-    chain(burnin + 1, 0)  # compile / load
-    diffs = []
-    for i in range(runs):
+    def timed(i):
         t0 = time.perf_counter()
         chain(burnin, i)
         t1 = time.perf_counter()
         chain(burnin + sweeps, i)
-        diffs.append((time.perf_counter() - t1) - (t1 - t0))
-    return statistics.median(diffs) / sweeps
+        return ((time.perf_counter() - t1) - (t1 - t0)) / sweeps
+
+    chain(burnin + 1, 0)  # compile / load
+    return timed
 
 
 def gibbs_vs_objects(runs: int) -> dict:
@@ -67,8 +68,13 @@ def gibbs_vs_objects(runs: int) -> dict:
         X, types = _scale_corpus(n)
         tokens.append(n * 4 * 50)
         sweeps = max(3, math.ceil(1e6 / tokens[-1]))  # >= ~0.1 s of sweeps per run
-        ours.append(_ours_sweep_s(X, types, runs, sweeps))
-        theirs.append(tokens[-1] / _tomotopy_tokens_per_s(_docs(X), runs, sweeps, burnin=10)[0])
+        ours_run, docs = _ours_sweep_s(X, types, sweeps), _docs(X)
+        a, b = [], []
+        for i in range(runs):  # in turn, so that a change of the machine's load hits both
+            a.append(ours_run(i))
+            b.append(tokens[-1] / _tomotopy_tokens_per_s(docs, 1, sweeps, burnin=10)[0])
+        ours.append(statistics.median(a))
+        theirs.append(statistics.median(b))
     sweep_ms = [1000 * t for t in ours]
     tomo_ms = [1000 * t for t in theirs]
     half = len(ns) // 2
