@@ -1,8 +1,11 @@
 """The recorder service through a real zenoh router on loopback: every publication recorded
-once with its original bytes, a clean finish on SIGTERM, a readable file after SIGKILL."""
+once with its original bytes, a clean finish on SIGTERM; killed and restarted, a run that
+loses at most the open chunk per kill, keeps every earlier segment untouched, and recovers
+into a file the plain `mcap` reader reads."""
 
 from __future__ import annotations
 
+import hashlib
 import signal
 import time
 
@@ -21,12 +24,16 @@ PUB = {"RawSensing": keys.raw(ROBOT, "look"), "Features": keys.features(ROBOT, "
        "EpisodeEvent": keys.episode(ROBOT)}
 
 
-def start_recorder(start_process, router, path, *sets):
+def start_recorder(start_process, router, path, *sets, bus=None):
+    """A recorder process on ``path``, ready; with ``bus``, also matched by its publishers
+    (a new subscriber reaches a publishing session asynchronously)."""
     proc = start_process(saguri_argv(
         "run", "recorder", "--connect", router, "--set", f"bus.robot={ROBOT}",
         "--set", f"recorder.path={path}", "--set", "recorder.fetch_models=false",
         "--instance", "rec_test", *(x for s in sets for x in ("--set", s))), "recorder")
     proc.wait_for_output("ready", timeout=30)
+    if bus is not None:
+        assert not bus.wait_matching(PUB.values(), 30), "recorder never matched"
     return proc
 
 
@@ -76,9 +83,8 @@ def wait_until_recorded(bus, count: int, timeout: float = 10.0) -> None:
 
 def test_records_every_publication_and_finishes_on_sigterm(router, start_process, tmp_path):
     path = tmp_path / "run.mcap"
-    proc = start_recorder(start_process, router, path, "bus.heartbeat_s=0.2")
     with ZenohBus.open(bus_config(router)) as bus:
-        time.sleep(0.3)  # let the subscription reach the router
+        proc = start_recorder(start_process, router, path, "bus.heartbeat_s=0.2", bus=bus)
         sent = publish_all(bus, 500)
         wait_until_recorded(bus, len(sent))
     assert proc.stop() == 0
@@ -99,25 +105,60 @@ def test_records_every_publication_and_finishes_on_sigterm(router, start_process
         assert r.log_time_ns >= r.publish_time_ns - 10**9
 
 
-def test_sigkill_leaves_a_readable_file_missing_at_most_the_open_chunk(
+def wait_in_run(path, payloads, timeout: float = 30.0) -> None:
+    """Poll the run files until every payload is in them (written and handed to the OS)."""
+    want = set(payloads)
+    deadline = time.monotonic() + timeout
+    while True:
+        got = {r.payload for r in read_run(path)[0]}
+        if want <= got:
+            return
+        assert time.monotonic() < deadline, f"{len(want - got)} messages never reached {path}"
+        time.sleep(0.05)
+
+
+def test_killed_and_restarted_recorder_loses_at_most_its_open_chunk(
         router, start_process, tmp_path):
-    path = tmp_path / "killed.mcap"
-    proc = start_recorder(start_process, router, path, "recorder.flush_s=0.1",
-                          "recorder.chunk_kb=8", "bus.heartbeat_s=0.2")
+    """Three SIGKILLs, each right after a burst smaller than one chunk whose predecessor is
+    on disk; a fourth recorder finishes. Loss is confined to the bursts, earlier segments are
+    never rewritten, the run recovers into a plain MCAP file."""
+    from test_recovery import plain_rows, rows
+
+    from shared.recording.recover import recover_run
+
+    path = tmp_path / "faulty.mcap"
+    kept, bursts, hashes = [], [], {}
+    sets = ("recorder.chunk_kb=64", "recorder.flush_s=0.1", "bus.heartbeat_s=5")
     with ZenohBus.open(bus_config(router)) as bus:
-        time.sleep(0.3)
-        first = publish_all(bus, 300)
-        wait_until_recorded(bus, len(first))
-        time.sleep(0.5)  # > flush_s: the first batch is in closed chunks
-        second = publish_all(bus, 300, offset=300)
-        proc.popen.send_signal(signal.SIGKILL)
-        proc.popen.wait(10)
+        for n in range(4):
+            proc = start_recorder(start_process, router, path, *sets, bus=bus)
+            batch = publish_all(bus, 200, offset=400 * n)
+            wait_in_run(path, [p for _, p in batch])
+            kept += batch
+            if n == 3:
+                assert proc.stop() == 0
+                break
+            bursts.append(publish_all(bus, 40, offset=400 * n + 200))  # < 64 KiB
+            proc.popen.send_signal(signal.SIGKILL)
+            proc.popen.wait(10)
+            part = read_run(path)[1].files[-1].path
+            hashes[part] = hashlib.sha256(part.read_bytes()).hexdigest()
+            deadline = time.monotonic() + 30
+            while not bus.wait_matching(PUB.values(), 0):  # the router saw it go
+                assert time.monotonic() < deadline, "the killed recorder stayed matched"
+                time.sleep(0.02)
     records, reader = read_run(path)
-    assert not reader.files[0].complete
-    assert reader.truncated == "" or "truncated" in reader.truncated
+    for part, digest in hashes.items():  # no restart rewrote an earlier segment
+        assert hashlib.sha256(part.read_bytes()).hexdigest() == digest
+    assert [(s["segment"], s["finished"]) for s in reader.segments] == [
+        (0, False), (1, False), (2, False), (3, True)]
     data = [(r.key, r.payload) for r in records if "/status/" not in r.key]
-    assert per_key(data[: len(first)]) == per_key(first)  # all flushed before the kill
-    got, want = per_key(data), per_key(first + second)
-    for key, payloads in got.items():  # and nothing else but a prefix of each key's stream
-        assert payloads == want[key][: len(payloads)]
-    assert reader.end is None
+    assert len(set(data)) == len(data)  # nothing twice
+    got, sent = set(data), set(kept) | {x for b in bursts for x in b}
+    assert got <= sent and set(kept) <= got  # everything before each burst survived
+    for burst in bursts:  # and of a burst, each key kept a prefix of what it published
+        for key, payloads in per_key(burst).items():
+            kept_of_key = [p for p in payloads if (key, p) in got]
+            assert kept_of_key == payloads[:len(kept_of_key)]
+    out = recover_run(path)
+    assert plain_rows(out.out, True) == plain_rows(out.out, False) == rows(records)

@@ -1,4 +1,7 @@
-"""`saguri bench faults --fuzz N`: fuzzed payloads on every key and query of a running stack.
+"""`saguri bench faults`: faults injected into a running stack, and what they cost.
+
+--fuzz N (the default fault, N = 10,000 when no other is chosen): fuzzed payloads on every key
+and query of a running stack.
 
 Starts a real stack on a free loopback port (router, features, inference, planner, sim driver,
 recorder, viewer; dataset world, model trained once into a temp dir unless --model is given),
@@ -8,6 +11,11 @@ do: decisions, its status, model queries). Then it runs one episode. Prints, per
 service exits (the target is 0), replies to every query (error or ok; none unanswered), valid
 queries answered ok during the fuzzing, the episode after it, and what each service counted
 (``rejected``, ``handler_errors``, ...) and logged (tracebacks).
+
+--recorder-kills N: the recorder SIGKILLed at a random moment in each of N runs of a steady
+stream, restarted on the same run id, stopped, `saguri recover`ed (``services.bench.
+fault_recorder``): runs the plain `mcap` reader reads, runs overwritten, messages lost per kill
+against the open chunk (bytes <= chunk size + one message, age <= flush_s + the loop's tick).
 """
 
 from __future__ import annotations
@@ -18,7 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
-HELP = "fault tolerance: N fuzzed payloads on every key and query of a running stack"
+HELP = ("fault tolerance: fuzzed payloads on every key and query of a running stack (--fuzz), "
+        "recorder kills (--recorder-kills)")
 ROBOT = "fuzz_bot"
 SERVICES = ("features", "inference", "planner", "simdriver", "recorder", "viewer")
 TLS_KINDS = {"decision", "status", "model"}  # what deploy/zenoh/router-tls.json5 lets a
@@ -27,7 +36,15 @@ DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--fuzz", type=int, default=10_000, metavar="N", help="payloads per transport")
+    p.add_argument("--fuzz", type=int, default=None, metavar="N",
+                   help="payloads per transport (10000 when no other fault is chosen)")
+    p.add_argument("--recorder-kills", type=int, default=0, metavar="N",
+                   help="runs whose recorder is SIGKILLed at a random moment (e.g. 50)")
+    p.add_argument("--stream-rate", type=float, default=200.0,
+                   help="recorder kills: messages/s recorded (every 10th a 49 KB look)")
+    p.add_argument("--chunk-kb", type=int, default=64, help="recorder kills: recorder.chunk_kb")
+    p.add_argument("--flush-s", type=float, default=0.2, help="recorder kills: recorder.flush_s")
+    p.add_argument("--keep", metavar="DIR", help="recorder kills: keep the runs and logs in DIR")
     p.add_argument("--transport", choices=("tcp", "tls", "both"), default="both")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=400.0, help="payloads sent per second")
@@ -234,6 +251,22 @@ def _summary(r: dict) -> dict:
 
 
 def run(args) -> int:
+    out: dict = {}
+    if args.recorder_kills:
+        from services.bench.fault_recorder import print_kills, run_kills
+
+        out["recorder_kills"] = run_kills(args)
+        print_kills(out["recorder_kills"])
+    code, fuzz = 0, args.fuzz if args.fuzz is not None else (0 if out else 10_000)
+    if fuzz:
+        code, out["fuzz"] = run_fuzz(args, fuzz)
+    if args.out:  # fuzz alone: its list of results per transport, as before
+        body = out["fuzz"] if list(out) == ["fuzz"] else out
+        Path(args.out).write_text(json.dumps(body, indent=2) + "\n")
+    return code
+
+
+def run_fuzz(args, n: int) -> tuple[int, list[dict]]:
     from shared.data.dataset import default_data_dir
 
     tmp = Path(tempfile.mkdtemp(prefix="saguri-faults-"))
@@ -247,9 +280,7 @@ def run(args) -> int:
               progress=False)
     results = []
     for transport in (("tcp", "tls") if args.transport == "both" else (args.transport,)):
-        r = fuzz_stack(tmp / transport, model, data, args.fuzz, args.seed, transport, args.rate)
+        r = fuzz_stack(tmp / transport, model, data, n, args.seed, transport, args.rate)
         results.append(_summary(r))
         print(json.dumps(results[-1], indent=2), flush=True)
-    if args.out:
-        Path(args.out).write_text(json.dumps(results, indent=2) + "\n")
-    return 0 if all(r["service_exits"] == 0 for r in results) else 1
+    return (0 if all(r["service_exits"] == 0 for r in results) else 1), results

@@ -27,6 +27,7 @@ COMMAND_MODULES = [
     "services.cli.info",
     "services.cli.query",
     "services.cli.export",
+    "services.cli.recover",
 ]
 
 

@@ -52,6 +52,12 @@ class Report:
 
 def _compare(report: Report, ep, d: AgentDecision, recorded) -> bool:
     """Compare one decision with the recorded one; True if identical."""
+    if recorded is None and (ep.end is None or ep.gap):
+        why = ("a recorder restart fell inside the episode" if ep.gap else
+               "the recording ends inside the episode")
+        report.notes.append(f"episode {ep.episode}: no recorded decision for step {d.step} "
+                            f"({why}): compared up to step {d.step - 1}")
+        return False
     if recorded is None:
         report.differences.append(dict(episode=ep.episode, step=d.step, what="decision",
                                        recorded="(none)",
@@ -100,6 +106,10 @@ def offline(episodes, params, cfg, model_name: str = "") -> Report:
         agent = _agent(params, cfg, ep)
         bags = {mod: f.counts for mod, f in ep.features.get(0, {}).items()}
         missing = [mod for mod in agent.initial if mod not in bags]
+        if missing and (ep.gap or ep.end is None):
+            report.notes.append(f"episode {ep.episode}: no recorded bag for the initial "
+                                f"modality {missing} (the recording has a gap or ends there)")
+            continue
         if missing:
             report.divergences.append(dict(episode=ep.episode, step=0, what=f"no recorded "
                                            f"bag for the initial modality {missing}"))
@@ -139,6 +149,8 @@ def closed_loop(episodes, params, cfg, model_name: str = "") -> Report:
                 d = agent.decide(belief)
                 if on_track:
                     on_track = _compare(report, ep, d, ep.decisions.get(d.step))
+                    if (ep.end is None or ep.gap) and ep.decisions.get(d.step) is None:
+                        break  # the recording has no more of it (noted)
                 if d.action is None or (cap and agent.steps_done >= cap):
                     break
                 bags[d.modality] = world.bag(ep.object_id, d.action)
@@ -159,7 +171,7 @@ def evaluate_run(reader, mode: str, config_file: str | None, sets: list[str],
         raise ValueError(f"mode: offline or closed-loop, got {mode!r}")
     records = reader.read_all()
     cfg = replay_config(reader.meta, config_file, sets)
-    episodes, bad = load_episodes(records)
+    episodes, bad = load_episodes(records, reader.gaps)
     recorded_ids = {r.decode().model_id for r in records
                     if r.message_type == "Decision"} - {""}
     params, source = load_model(cfg, reader.models, model_arg, recorded_ids)

@@ -22,16 +22,19 @@ class RecordedEpisode:
     features: dict[int, dict[str, m.Features]] = field(default_factory=dict)  # step -> mod
     beliefs: dict[int, m.BeliefMsg] = field(default_factory=dict)  # step -> first belief
     decisions: dict[int, m.Decision] = field(default_factory=dict)  # decided step -> first
+    span_ns: list[int] = field(default_factory=list)  # receive times of its first/last record
+    gap: bool = False  # a recorder restart fell inside it: some of it may be missing
 
     @property
     def object_id(self) -> str:
         return self.start.object_id
 
 
-def load_episodes(records) -> tuple[dict[int, RecordedEpisode], int]:
-    """Episodes (by number) of a run's records; the number of records that did not decode."""
+def load_episodes(records, gaps=()) -> tuple[dict[int, RecordedEpisode], int]:
+    """Episodes (by number) of a run's records; the number of records that did not decode.
+    ``gaps``: (from, to) receive times where nothing was recorded (``RunReader.gaps``)."""
     eps: dict[int, RecordedEpisode] = {}
-    orphans: list[m.Message] = []
+    orphans: list[tuple[m.Message, int]] = []
     bad = 0
     for r in records:
         if r.message_type not in ("EpisodeEvent", "RawSensing", "Features", "BeliefMsg",
@@ -45,15 +48,17 @@ def load_episodes(records) -> tuple[dict[int, RecordedEpisode], int]:
         e = msg.header.episode
         if isinstance(msg, m.EpisodeEvent):
             if msg.event == "start":
-                eps.setdefault(e, RecordedEpisode(e, msg))
+                eps.setdefault(e, RecordedEpisode(e, msg, span_ns=[r.log_time_ns] * 2))
             elif e in eps:
                 eps[e].end = msg
+                eps[e].span_ns[1] = r.log_time_ns
             continue
-        orphans.append(msg)
-    for msg in orphans:  # after all starts: order on the bus may differ across keys
+        orphans.append((msg, r.log_time_ns))
+    for msg, t in orphans:  # after all starts: order on the bus may differ across keys
         ep = eps.get(msg.header.episode)
         if ep is None:
             continue
+        ep.span_ns[1] = max(ep.span_ns[1], t)
         s = msg.header.step
         if isinstance(msg, m.RawSensing):
             ep.raws.append(msg)
@@ -63,6 +68,9 @@ def load_episodes(records) -> tuple[dict[int, RecordedEpisode], int]:
             ep.beliefs.setdefault(s, msg)
         elif isinstance(msg, m.Decision):
             ep.decisions.setdefault(s, msg)
+    for ep in eps.values():
+        last = ep.span_ns[1] if ep.end is not None else float("inf")
+        ep.gap = any(a < last and b > ep.span_ns[0] for a, b in gaps)
     return dict(sorted(eps.items())), bad
 
 
@@ -87,8 +95,9 @@ def _merge(a: dict, b: dict) -> dict:
 def load_model(cfg: AgentConfig, models: dict[str, bytes], model_arg: str | None,
                recorded_ids: set[str]):
     """The model a replay uses: ``--model`` (a params file or a `saguri train` directory),
-    else the configured model file if it is the recorded one, else the model attached to
-    the run. Raises ConfigError if there is none."""
+    else the configured model file if it is the run's (the one its decisions name, else one
+    attached to it), else the model attached to the run. Raises ConfigError if there is
+    none."""
     from shared.contract.convert import model_params
     from shared.model.params import ModelParams
 
@@ -101,7 +110,7 @@ def load_model(cfg: AgentConfig, models: dict[str, bytes], model_arg: str | None
         path = None
     if path is not None and path.is_file():
         params = ModelParams.load(path)
-        if not recorded_ids or params.model_id in recorded_ids:
+        if params.model_id in (recorded_ids or set(models)) or not (recorded_ids or models):
             return params, str(path)
     for mid in sorted(recorded_ids & set(models)) or sorted(models):
         try:

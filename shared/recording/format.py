@@ -16,7 +16,9 @@ Layout (readable by any MCAP tool, e.g. ``mcap info RUN.mcap``):
   ``saguri.model`` per model seen; each carries ``crc32`` over its other entries because MCAP
   metadata records have no CRC of their own;
 - attachments ``model/<model_id>.msgpack``: the ``ModelReply`` the inference service served.
-A file larger than ``rotate_bytes`` continues in ``<stem>.1.mcap``, ``<stem>.2.mcap``, ...
+A file larger than ``rotate_bytes`` continues in ``<stem>.1.mcap``, ``<stem>.2.mcap``, ...;
+so does a restarted recorder (a new segment of the same run: ``segment`` in ``saguri.run``),
+which never truncates a file already there. A reader joins all parts in order.
 """
 
 from __future__ import annotations
@@ -47,6 +49,10 @@ MODEL_MEDIA_TYPE = "application/msgpack"
 
 class RunFileError(ValueError):
     """A file is not a readable Saguri run: not MCAP, another tool's MCAP, or corrupt."""
+
+
+class EmptyRunFile(RunFileError):
+    """A file cut before its MCAP header was complete (its writer was killed at once)."""
 
 
 _ARRAY_SCHEMA = {
@@ -164,3 +170,20 @@ def run_parts(path: str | Path) -> list[Path]:
     while (nxt := part_path(path, len(parts))).exists():
         parts.append(nxt)
     return parts
+
+
+class _EpisodeSeed(msgspec.Struct):
+    header: m.Header
+    seed: int = 0
+
+
+_episode_seed = msgspec.msgpack.Decoder(_EpisodeSeed)
+
+
+def episode_seed(payload: bytes) -> tuple[int, int] | None:
+    """(episode, seed) of an encoded ``EpisodeEvent``; None if it does not decode."""
+    try:
+        ev = _episode_seed.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError, ValueError, RecursionError):
+        return None
+    return ev.header.episode, ev.seed

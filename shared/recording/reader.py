@@ -61,7 +61,7 @@ def _parse(cls, body: bytes, what: str, offset: int):
 class RunFile:
     """One file of a run. ``meta``/``end``/``models`` are filled as ``records()`` reads."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, verify: bool = True):
         self.path = Path(path)
         try:
             self.size = self.path.stat().st_size
@@ -70,16 +70,22 @@ class RunFile:
         with open(self.path, "rb") as fh:
             head = fh.read(8)
             if head != MAGIC:
+                if MAGIC.startswith(head):
+                    raise f.EmptyRunFile(f"{self.path} is not an MCAP file (it stops inside "
+                                         f"the magic, {self.size} bytes: empty or cut at once)")
                 raise f.RunFileError(f"{self.path} is not an MCAP file (bad magic)")
             fh.seek(max(0, self.size - 8))
             self.complete = self.size >= 8 + _DATA_END_LEN + _FOOTER_LEN + 8 and \
                 fh.read(8) == MAGIC
         self.truncated = ""  # "" or where and why the intact part ends
+        self._unfinished = ""
+        self._tail_known = False
         self.meta: dict[str, Any] = {}
         self.end: dict[str, Any] | None = None
         self.model_info: dict[str, dict] = {}
         self.models: dict[str, bytes] = {}  # model id -> encoded ModelReply
         self.n_records = 0
+        self.first_log_ns = self.last_log_ns = None  # receive times of its first/last record
         self._crc = zlib.crc32(MAGIC)
         self.data_end = self.size
         with open(self.path, "rb") as fh:  # the header first: reject foreign files at once
@@ -93,10 +99,15 @@ class RunFile:
             self.complete = complete
             self.truncated = ""
         if first is None:
-            raise f.RunFileError(f"{self.path}: truncated before its MCAP header")
+            raise f.EmptyRunFile(f"{self.path}: truncated before its MCAP header")
         self._check_header(*first)
-        if self.complete:
+        if self.complete and verify:
             self.data_end = self._verify()
+        if not self.complete:
+            self.truncated = self._unfinished = (
+                f"{self.path.name}: truncated: unfinished (no summary or footer: its writer "
+                f"was stopped before finishing it, e.g. killed); read up to its first "
+                f"incomplete record")
 
     def _verify(self) -> int:
         """Check the data-section and summary CRCs of a finished file; the DataEnd offset."""
@@ -150,6 +161,7 @@ class RunFile:
                 raise f.RunFileError(f"{self.path}: corrupt (data-section CRC mismatch)")
             self.truncated = (f"{self.path.name}: the summary after byte {offset} is "
                               f"truncated or damaged; the data section is complete and intact")
+            self._tail_known = True
             return None
         self._crc = zlib.crc32(body, zlib.crc32(prefix, self._crc))
         if self.complete and offset + 9 + length > self.data_end:
@@ -161,6 +173,7 @@ class RunFile:
             raise f.RunFileError(f"{self.path}: corrupt: {what} at byte {offset}")
         self.truncated = (f"{self.path.name}: truncated at byte {offset} of {self.size} "
                           f"({what}); everything before it is intact")
+        self._tail_known = True
         return None
 
     def _check_header(self, op: int, body: bytes, offset: int) -> None:
@@ -176,6 +189,7 @@ class RunFile:
         schemas: dict[int, str] = {}
         last = 0
         self._crc = zlib.crc32(MAGIC)
+        self._tail_known = False
         with open(self.path, "rb") as fh:
             fh.seek(8)
             offset = 8
@@ -213,11 +227,17 @@ class RunFile:
                                                  f"channel at byte {at}")
                         if rec.log_time < last:
                             raise f.RunFileError(f"{self.path}: records out of time order")
-                        last = rec.log_time
+                        last = self.last_log_ns = rec.log_time
+                        if self.first_log_ns is None:
+                            self.first_log_ns = last
                         self.n_records += 1
                         name = schemas.get(ch.schema_id, "")
                         yield Record(ch.topic, rec.data, rec.log_time, rec.publish_time,
                                      rec.sequence, name.removeprefix(f.SCHEMA_PREFIX) or None)
+        if not self.complete and not self._tail_known:
+            self.truncated = (f"{self.path.name}: truncated after byte {offset}: unfinished "
+                              f"(no summary or footer: its writer was stopped, e.g. killed, "
+                              f"after its last complete record); everything in it is intact")
 
     def _side_record(self, op: int, body: bytes, at: int) -> None:
         if op == Opcode.METADATA:
@@ -241,18 +261,46 @@ class RunFile:
 
 
 class RunReader:
-    """All parts of a run (``format.run_parts``) read in order as one stream of records."""
+    """All parts of a run (``format.run_parts``: rotated parts and the segments of restarted
+    recorders) read in order as one stream of records. A part cut before its header (its
+    writer killed at once) holds nothing and is skipped, with a note in ``truncated``."""
 
     def __init__(self, path: str | Path):
-        self.files = [RunFile(p) for p in f.run_parts(path)]
+        self.files: list[RunFile] = []
+        self.empty: list[str] = []
+        for p in f.run_parts(path):
+            try:
+                self.files.append(RunFile(p))
+            except f.EmptyRunFile as e:
+                self.empty.append(str(e))
+        if not self.files:
+            raise f.EmptyRunFile(self.empty[0])
 
     @property
     def meta(self) -> dict[str, Any]:
         return self.files[0].meta
 
     @property
+    def truncations(self) -> list[str]:
+        """Where and why each file of the run stops short (empty if every file is whole)."""
+        return [x.truncated for x in self.files if x.truncated] + self.empty
+
+    @property
     def truncated(self) -> str:
-        return "; ".join(x.truncated for x in self.files if x.truncated)
+        return "; ".join(self.truncations)
+
+    @property
+    def segments(self) -> list[dict[str, Any]]:
+        """One entry per writer that wrote the run: its parts and whether it finished (known
+        once the records have been read)."""
+        out: dict[int, dict[str, Any]] = {}
+        for x in self.files:
+            seg = out.setdefault(int(x.meta.get("segment", 0)), {"parts": [], "end": None})
+            seg["parts"].append(x.path.name)
+            seg["end"] = x.end
+        return [{"segment": k, "parts": v["parts"], "finished": v["end"] is not None,
+                 "reason": (v["end"] or {}).get("reason", "unfinished")}
+                for k, v in sorted(out.items())]
 
     @property
     def models(self) -> dict[str, bytes]:
@@ -261,6 +309,19 @@ class RunReader:
     @property
     def end(self) -> dict[str, Any] | None:
         return self.files[-1].end
+
+    @property
+    def gaps(self) -> list[tuple[int, int]]:
+        """(last receive time of a segment, first of the next): where no writer was
+        recording (a recorder restart). Known once the records have been read."""
+        spans: dict[int, list[int]] = {}
+        for x in self.files:
+            if x.first_log_ns is None:
+                continue
+            span = spans.setdefault(int(x.meta.get("segment", 0)), [x.first_log_ns, 0])
+            span[1] = x.last_log_ns
+        ordered = [spans[k] for k in sorted(spans)]
+        return [(a[1], b[0]) for a, b in zip(ordered, ordered[1:], strict=False)]
 
     def records(self, keys: Iterable[str] | None = None) -> Iterator[Record]:
         """Every record in time order (optionally only on ``keys``: key expressions)."""

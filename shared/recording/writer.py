@@ -11,9 +11,76 @@ from mcap.writer import CompressionType, Writer
 
 from shared.contract import keys
 from shared.recording import format as f
+from shared.recording.reader import RunFile
 
 COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                "none": CompressionType.NONE}
+
+
+class _DurableFile:
+    """An unbuffered output file for the MCAP writer: each record it writes (a closed chunk,
+    its indexes, an attachment) goes to the OS at once, so a killed process loses only the
+    chunk still being built. (The MCAP writer wraps a raw file in a buffer; this it keeps.)"""
+
+    def __init__(self, path: Path):
+        self._raw = open(path, "xb", buffering=0)  # exclusive: never truncate a file
+        self._pos = 0
+
+    def write(self, data) -> int:
+        view = memoryview(data)
+        while view:
+            n = self._raw.write(view)
+            view = view[n:]
+            self._pos += n
+        return len(data)
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self) -> None:
+        pass
+
+    @property
+    def closed(self) -> bool:
+        return self._raw.closed
+
+    def close(self) -> None:
+        self._raw.close()
+
+
+def existing_run_id(path: Path) -> str | None:
+    """The run id of the run already at ``path`` (None: no run there, or none readable)."""
+    if not path.exists():
+        return None
+    for p in f.run_parts(path):
+        try:
+            rid = RunFile(p, verify=False).meta.get("run_id")
+        except f.EmptyRunFile:
+            continue
+        if rid:
+            return str(rid)
+    return None
+
+
+def next_segment(path: Path, run_id: str | None) -> tuple[int, int]:
+    """(segment, first part) for a writer starting on ``path``: (0, 0) for a new run, else
+    one past the segments and parts already there. Refuses (``RunFileError``) to continue
+    another run (its run id differs) or a file that is not a Saguri run."""
+    if not path.exists():
+        return 0, 0
+    parts = f.run_parts(path)
+    segment = -1
+    for p in parts:
+        try:
+            meta = RunFile(p, verify=False).meta
+        except f.EmptyRunFile:  # a writer killed before its header was out: nothing lost
+            continue
+        other = meta.get("run_id")
+        if run_id and other and other != run_id:
+            raise f.RunFileError(f"{p} holds run {other!r}, not {run_id!r}: refusing to add "
+                                 f"to it (choose another path or run id)")
+        segment = max(segment, int(meta.get("segment", 0)))
+    return segment + 1, len(parts)
 
 
 class RunWriter:
@@ -21,7 +88,12 @@ class RunWriter:
     close at ``chunk_bytes`` or when ``maybe_flush`` finds the open chunk older than
     ``flush_s``, so a killed writer loses at most that much. Past ``rotate_bytes`` (0: never)
     the run continues in the next part file. ``close(end)`` finishes the file (summary,
-    CRCs, end metadata)."""
+    CRCs, end metadata).
+
+    An existing file is never overwritten: when the run already has files (a restarted
+    recorder), writing continues in the next free part as a new segment of the same run
+    (``segment`` in the run metadata counts the writers that wrote the run). A file of
+    another run or tool at ``path`` is refused (``RunFileError``)."""
 
     def __init__(self, path: str | Path, meta: dict[str, Any] | None = None,
                  chunk_bytes: int = 64 * 1024, compression: str = "zstd",
@@ -42,14 +114,22 @@ class RunWriter:
         self.paths: list[Path] = []
         self.models: dict[str, dict] = {}
         self._last_log = 0
+        self.segment, self._part = next_segment(self.path, self.meta.get("run_id"))
+        self.meta["segment"] = self.segment
         self._open_part()
 
     # -- parts -------------------------------------------------------------------------------
     def _open_part(self) -> None:
-        part = len(self.paths)
-        path = f.part_path(self.path, part)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(path, "wb")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        while True:  # exclusive create: never truncate a file that is already there
+            path = f.part_path(self.path, self._part)
+            try:
+                self._fh = _DurableFile(path)
+                break
+            except FileExistsError:
+                self._part += 1
+        part = self._part
+        self._part += 1
         self._mcap = Writer(self._fh, chunk_size=self.chunk_bytes,
                             compression=COMPRESSION[self.compression], enable_crcs=True,
                             enable_data_crcs=True)
@@ -61,11 +141,11 @@ class RunWriter:
         self._pending = 0
         self._chunk_t0 = 0.0
         self.paths.append(path)
-        self._fh.flush()
 
     def _finish_part(self, end: dict[str, Any]) -> None:
         self._mcap.add_metadata(f.META_END, f.pack_meta({
-            **end, "part": len(self.paths) - 1, "part_counts": dict(self._part_counts),
+            **end, "part": self._part - 1, "segment": self.segment,
+            "part_counts": dict(self._part_counts),
             "counts": dict(self.counts), "undecodable": self.undecodable,
             "clock_steps": self.clock_steps, "models": sorted(self.models),
             "finished_ns": time.time_ns()}))
@@ -92,7 +172,9 @@ class RunWriter:
         return cid
 
     # -- writing -----------------------------------------------------------------------------
-    def write(self, key: str, payload: bytes, log_time_ns: int | None = None) -> None:
+    def write(self, key: str, payload: bytes, log_time_ns: int | None = None,
+              publish_time_ns: int | None = None, sequence: int | None = None) -> None:
+        """Append one publication; publish time and sequence default to its header's."""
         t = time.time_ns() if log_time_ns is None else int(log_time_ns)
         if t < self._last_log:
             self.clock_steps += 1
@@ -102,6 +184,10 @@ class RunWriter:
         if hdr is None:
             self.undecodable += 1
         publish, seq = (t, 0) if hdr is None else (hdr.stamp_ns, hdr.seq % 2**32)
+        if publish_time_ns is not None:
+            publish = int(publish_time_ns)
+        if sequence is not None:
+            seq = int(sequence)
         if self.rotate_bytes and self._fh.tell() >= self.rotate_bytes:
             self._finish_part({"reason": "rotated"})
             self._open_part()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
 import platform
 import socket
 import time
@@ -25,9 +26,9 @@ from shared.bus.service import Service, versions
 from shared.config import ConfigError, as_dict
 from shared.contract import ContractError, decode, encode, keys
 from shared.contract import messages as m
-from shared.recording import RunWriter
+from shared.recording import RunFileError, RunWriter
 from shared.recording.format import run_id
-from shared.recording.writer import COMPRESSION
+from shared.recording.writer import COMPRESSION, existing_run_id
 
 log = logging.getLogger("saguri.recorder")
 
@@ -103,6 +104,11 @@ class Recorder(Service):
         except ValueError as e:
             raise ConfigError(f"recorder.run_id: {e}") from None
         self.path = Path(rc.path) if rc.path else Path(rc.dir) / f"{self.run_id}.mcap"
+        if rc.path and not (rc.run_id or os.environ.get("SAGURI_RUN_ID")):
+            try:  # a restarted recorder on a fixed path continues that run, not a new one
+                self.run_id = existing_run_id(self.path) or self.run_id
+            except RunFileError as e:
+                raise ConfigError(f"recorder.path: {e}") from None
         self.config_file, self.sets = config_file, list(sets)
         self.throttle = StatusThrottle(rc.status_period_s)
         self.writer: RunWriter | None = None
@@ -147,7 +153,10 @@ class Recorder(Service):
                                 flush_s=rc.flush_s)
         for expr in rc.keys:
             self.subscribe_raw(expr, self._record)
-        log.info("recording %s to %s", ", ".join(rc.keys), self.path)
+        if self.writer.segment:
+            log.warning("run %s already has files: continuing as segment %d in %s (nothing "
+                        "overwritten)", self.run_id, self.writer.segment, self.writer.paths[0])
+        log.info("recording %s to %s", ", ".join(rc.keys), self.writer.paths[0])
 
     def _record(self, key: str, payload: bytes, t_ns: int) -> None:
         if not self.throttle.keep(key, payload, t_ns):
