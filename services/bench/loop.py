@@ -41,13 +41,14 @@ def add_arguments(p) -> None:
     p.add_argument("--samples", type=int, default=1000, help="posterior samples K")
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
     p.add_argument("--robots", default="", metavar="R,...",
-                   help="instead: R simulated robots per run (e.g. 1,2,4,8) sharing a pool of "
-                        "1, then 2 planners; --seconds per run")
+                   help="instead: R simulated robots per run (e.g. 1,2,4,8) sharing 1 planner, "
+                        "then 2 on one plan key, then 2 with a key each; --seconds per run")
     add_load_argument(p)
 
 
-def _spec(path: Path, endpoint: str, sets: list[str], names: list[str], router: bool) -> Path:
-    lines = ["[launch]", f'robot = "{ROBOT}"', f'connect = "{endpoint}"', "set = ["]
+def _spec(path: Path, endpoint: str, sets: list[str], names: list[str], router: bool,
+          robot: str = ROBOT) -> Path:
+    lines = ["[launch]", f'robot = "{robot}"', f'connect = "{endpoint}"', "set = ["]
     lines += [f"  {json.dumps(s)}," for s in sets] + ["]"]
     if router:
         lines += ["[[process]]", 'name = "router"', 'service = "router"',
@@ -236,8 +237,8 @@ def _report(result: dict, out) -> int:
 
 
 def _fleet(args, tmp: Path, endpoint: str, sets: list[str], world) -> dict:
-    """R robots sharing a pool of 1, then 2 planners (services.bench.fleet)."""
-    from services.bench.fleet import PlannerCounters, measure
+    """R robots sharing 1 planner, 2 on one key, 2 with a key each (services.bench.fleet)."""
+    from services.bench.fleet import ROBOT_B, PlannerCounters, measure
     from services.launcher import Launcher, load_spec
     from shared.bus.zbus import ZenohBus
     from shared.config import BusConfig
@@ -246,18 +247,27 @@ def _fleet(args, tmp: Path, endpoint: str, sets: list[str], world) -> dict:
     n_load = check_load(args.load)
     result: dict = {"samples": args.samples, "seconds_per_run": args.seconds, "load": n_load,
                     "load_average_before": load_average(), "runs": []}
-    launchers = [Launcher(load_spec(_spec(tmp / "fleet_a.toml", endpoint, sets, ["planner"],
-                                          True)))]
+
+    def launch(name, process, router=False, robot=ROBOT):
+        launcher = Launcher(load_spec(_spec(tmp / f"fleet_{name}.toml", endpoint, sets,
+                                            [process], router, robot)))
+        launchers.append(launcher)
+        launcher.start(None)
+        return launcher
+
+    launchers: list = []
     try:
-        launchers[0].start(None)
+        launch("a", "planner", router=True)
         with ZenohBus.open(BusConfig(robot=ROBOT, connect=[endpoint])) as bus, \
                 cpu_load(n_load):
             counters = PlannerCounters(bus)
-            result["runs"] += measure(endpoint, bus, world, counts, args.seconds, 1, counters)
-            launchers.append(Launcher(load_spec(_spec(tmp / "fleet_b.toml", endpoint, sets,
-                                                      ["planner_b"], False))))
-            launchers[1].start(None)
-            result["runs"] += measure(endpoint, bus, world, counts, args.seconds, 2, counters)
+            result["runs"] += measure(endpoint, world, counts, args.seconds, 1, counters)
+            same_key = launch("b", "planner_b")
+            result["runs"] += measure(endpoint, world, counts, args.seconds, 2, counters)
+            same_key.stop()
+            launch("c", "planner_c", robot=ROBOT_B)
+            result["runs"] += measure(endpoint, world, counts, args.seconds, 2, counters,
+                                      (ROBOT, ROBOT_B))
     finally:
         for launcher in reversed(launchers):
             launcher.stop()
