@@ -3,7 +3,8 @@
 - ``router``: session-scoped endpoint string, e.g. ``"tcp/127.0.0.1:40123"``;
 - ``start_router``: factory for a private router (tests that kill or restart it);
 - ``bus_config(endpoint, robot)``: a client ``BusConfig`` for in-test sessions;
-- ``start_process(argv)``: a subprocess whose output is captured to a file, killed at teardown.
+- ``start_process(argv)``: a subprocess whose output is captured to a file, killed at teardown;
+- ``wait_until(condition, what)``: wait for a condition, never for a fixed time.
 """
 
 from __future__ import annotations
@@ -25,6 +26,28 @@ ROBOT = "test_bot"
 
 
 free_port = free_loopback_port
+
+
+def wait_until(condition, what: str, timeout: float = 15.0, every=None) -> None:
+    """Poll ``condition()`` until true (calling ``every()`` between tries, e.g. to publish a
+    probe); fail naming ``what`` after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        if every is not None:
+            every()
+        time.sleep(0.02)
+
+
+def on_disk(path) -> list:
+    """The records a recorder has put in its run file so far (none if it cannot be read yet)."""
+    from shared.recording import read_run
+    from shared.recording.format import RunFileError
+
+    try:
+        return read_run(path)[0]
+    except (RunFileError, OSError):
+        return []
 
 
 def bus_config(endpoint: str, robot: str = ROBOT, **kw) -> BusConfig:

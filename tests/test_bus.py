@@ -73,7 +73,7 @@ def test_pubsub_every_message_type(router):
         wanted = set(PUB_KEYS.values())
         sub.subscribe(keys.robot_all(ROBOT),
                       lambda k, p: got.put((k, p)) if k in wanted else None)
-        time.sleep(0.2)  # let the subscription reach the router
+        assert pub.wait_matching(list(PUB_KEYS.values()), 10) == set()
         s = samples()
         for name, key in PUB_KEYS.items():
             pub.publish(key, encode(s[name]))
@@ -135,7 +135,8 @@ def test_service_process_heartbeat_liveliness_and_clean_sigterm(router, start_pr
         beat = decode(status.get(timeout=5), m.Status)
         assert (beat.service, beat.instance, beat.state) == ("echo", "echo_1", "running")
         assert beat.versions["zenoh"] == "1.10.2"
-        time.sleep(0.1)
+        assert bus.wait_matching([keys.features(ROBOT, "h"), keys.features(ROBOT, "v")],
+                                 10) == set()
         bus.publish(keys.features(ROBOT, "h"), encode(samples()["Features"]))
         bus.publish(keys.features(ROBOT, "v"), encode(samples()["Features"]).replace(
             b"look", b"lick"))  # unknown action: rejected, counted

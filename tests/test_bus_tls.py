@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import json
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
-from bus_fixtures import REPO, ROBOT, Proc, free_port, saguri_argv
+from bus_fixtures import REPO, ROBOT, Proc, free_port, saguri_argv, wait_until
 
 from shared.bus.base import QueryError
 from shared.bus.zbus import ZenohBus
@@ -63,16 +62,6 @@ def _planner(certs: Path, tls: str) -> BusConfig:
                      cfg=_tls(certs, "planner"))
 
 
-def _until(condition, what: str, timeout: float = 15.0, every=None):
-    """Wait for ``condition()`` (calling ``every()`` between tries, e.g. to publish a probe)."""
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        if every is not None:
-            every()
-        time.sleep(0.02)
-
-
 class Inbox:
     """What a subscription received, as (key, payload) pairs."""
 
@@ -110,13 +99,15 @@ def test_planner_certificate_may_only_act_as_a_planner(certs, secure_router):
         token = planner.token(keys.alive(ROBOT, "planner", "remote"))  # noqa: F841 - keep it
         # Every declaration has reached the other side: probes get through, queries answered.
         probe = b"probe"
-        _until(lambda: planner_got.has(keys.belief(ROBOT), probe), "the planner's subscription",
-               every=lambda: local.publish(keys.belief(ROBOT), probe))
-        _until(lambda: local_got.has(keys.decision(ROBOT), probe), "the local subscription",
-               every=lambda: planner.publish(keys.decision(ROBOT), probe))
-        _until(lambda: _answered(local, keys.plan(ROBOT), b"plan-ok"), "the plan queryable")
-        _until(lambda: _answered(planner, keys.model(ROBOT), b"model-ok"), "the model queryable")
-        _until(lambda: keys.alive(ROBOT, "planner", "remote") in local.alive(
+        wait_until(lambda: planner_got.has(keys.belief(ROBOT), probe),
+                   "the planner's subscription",
+                   every=lambda: local.publish(keys.belief(ROBOT), probe))
+        wait_until(lambda: local_got.has(keys.decision(ROBOT), probe), "the local subscription",
+                   every=lambda: planner.publish(keys.decision(ROBOT), probe))
+        wait_until(lambda: _answered(local, keys.plan(ROBOT), b"plan-ok"), "the plan queryable")
+        wait_until(lambda: _answered(planner, keys.model(ROBOT), b"model-ok"),
+                   "the model queryable")
+        wait_until(lambda: keys.alive(ROBOT, "planner", "remote") in local.alive(
             keys.alive(ROBOT, "**")), "the planner's token")
         # Allowed: what a planner does, every time (the router lets the planner learn the
         # robot's subscriptions, else its session would not send past the first).
@@ -135,8 +126,8 @@ def test_planner_certificate_may_only_act_as_a_planner(certs, secure_router):
         # what the planner receives.
         planner.publish(keys.status(ROBOT, "planner"), b"last")
         local.publish(keys.belief(ROBOT), b"last")
-        _until(lambda: local_got.has(keys.status(ROBOT, "planner"), b"last"), "the last status")
-        _until(lambda: planner_got.has(keys.belief(ROBOT), b"last"), "the last belief")
+        wait_until(lambda: local_got.has(keys.status(ROBOT, "planner"), b"last"), "the last status")
+        wait_until(lambda: planner_got.has(keys.belief(ROBOT), b"last"), "the last belief")
     got_local, got_planner = local_got.without(probe), planner_got.without(probe)
     assert [p for k, p in got_local if k == keys.decision(ROBOT)] == decisions
     assert (keys.raw(ROBOT, "look"), b"forged") not in got_local
@@ -160,11 +151,11 @@ def test_a_message_over_the_routers_size_limit_is_dropped_not_fatal(certs, secur
     with ZenohBus.open(BusConfig(robot=ROBOT, connect=[tcp])) as local, \
             ZenohBus.open(_planner(certs, tls)) as planner:
         local.subscribe(keys.decision(ROBOT), local_got)
-        _until(lambda: local_got.got, "the subscription",
+        wait_until(lambda: local_got.got, "the subscription",
                every=lambda: planner.publish(keys.decision(ROBOT), b"probe"))
         planner.publish(keys.decision(ROBOT), b"x" * (limit + 1024))
         planner.publish(keys.decision(ROBOT), b"small")
-        _until(lambda: local_got.has(keys.decision(ROBOT), b"small"), "the small one after")
+        wait_until(lambda: local_got.has(keys.decision(ROBOT), b"small"), "the small one after")
     assert all(len(p) < limit for _, p in local_got.got)
 
 

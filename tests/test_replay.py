@@ -13,7 +13,7 @@ from collections import Counter
 import numpy as np
 import pytest
 from agent_fixtures import agent_sets
-from bus_fixtures import bus_config, saguri_argv
+from bus_fixtures import bus_config, on_disk, saguri_argv, wait_until
 
 from services.cli.main import main as saguri
 from shared.bus.zbus import ZenohBus
@@ -85,7 +85,10 @@ def recorded(router, model_dir, exp1_dir, tmp_path_factory):
         bus.close()
         for p in (sim, *agent):  # each publishes its final Status, then the recorder stops
             assert p.stop() == 0, p.output()[-2000:]
-        time.sleep(0.5)
+        wait_until(lambda: {"simdriver", *AGENT} <= {
+            st.service for st in (r.decode() for r in on_disk(path)
+                                  if r.message_type == "Status") if st.state == "stopping"},
+            "every final status in the run file")
         assert rec.stop() == 0, rec.output()[-2000:]
     finally:
         for p in procs:

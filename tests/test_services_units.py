@@ -144,9 +144,7 @@ def test_simdriver_performs_decisions_and_ends_episodes(driver):
     assert [(e.event, e.header.episode, e.reason) for e in ev] == [
         ("start", 1, ""), ("end", 1, "bad_decision"), ("start", 2, "")]
     assert ev[0].label == 1 and ev[0].initial == ["look"] and ev[0].seed != ev[2].seed
-    import time
-
-    time.sleep(0.02)
+    s.current.deadline = 0.0  # the decision's deadline has passed
     s.tick()  # no decision in time
     assert _sent(bus, "episode", m.EpisodeEvent)[-1].reason == "timeout"
     assert s.done

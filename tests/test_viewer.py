@@ -6,13 +6,12 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pytest
-from bus_fixtures import ROBOT, bus_config, saguri_argv
+from bus_fixtures import ROBOT, bus_config, saguri_argv, wait_until
 from contract_samples import samples
 
 os.environ.setdefault("RERUN_TELEMETRY", "false")
@@ -20,7 +19,8 @@ os.environ.setdefault("RERUN_TELEMETRY", "false")
 from services.nodes.viewer.blueprint import blueprint  # noqa: E402
 from services.nodes.viewer.convert import to_rrd  # noqa: E402
 from services.nodes.viewer.views import spectrogram  # noqa: E402
-from shared.contract import encode, keys  # noqa: E402
+from shared.contract import decode, encode, keys  # noqa: E402
+from shared.contract import messages as m  # noqa: E402
 from shared.recording import RunReader, RunWriter  # noqa: E402
 
 N_STEPS = 4
@@ -113,13 +113,18 @@ def test_live_viewer_saves_the_loop(router, start_process, tmp_path):
     proc = start_process(saguri_argv(
         "run", "viewer", "--connect", router, "--set", f"bus.robot={ROBOT}",
         "--set", f"viewer.path={path}", "--set", "viewer.image_period_s=0",
-        "--set", "viewer.run_id=live_test", "--instance", "viewer_test"), "viewer")
+        "--set", "viewer.run_id=live_test", "--set", "bus.heartbeat_s=0.2",
+        "--instance", "viewer_test"), "viewer")
     proc.wait_for_output("ready", timeout=30)
+    messages = loop_messages()
     with ZenohBus.open(bus_config(router)) as bus:
-        time.sleep(0.3)
-        for key, payload in loop_messages():
+        logged: list[int] = []
+        bus.subscribe(keys.status(ROBOT, "viewer"), lambda k, p: logged.append(
+            decode(p, m.Status).counters.get("logged", 0)))
+        assert bus.wait_matching(sorted({k for k, _ in messages}), 10) == set()
+        for key, payload in messages:
             bus.publish(key, payload)
-        time.sleep(1.0)
+        wait_until(lambda: logged and logged[-1] >= len(messages), "the viewer to log them all")
     assert proc.stop() == 0, proc.output()[-2000:]
     rows, blueprints = rrd_rows(path)
     expect(rows, N_STEPS, images=N_STEPS)
