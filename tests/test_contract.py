@@ -223,3 +223,17 @@ def test_model_params_and_belief_travel_through_the_contract():
                                       belief=belief_state(b))), m.BeliefMsg).belief
     assert to_belief(state).observed == ("v",)
     assert np.array_equal(to_belief(state).particles, b.particles)
+
+
+def test_integers_fit_int64_and_names_in_keys_are_key_chunks():
+    d = _wire("Features")
+    d["header"]["episode"] = 2**64 - 1  # valid msgpack, but no int64 (numpy, rerun) holds it
+    _reject(d, m.Features, "header.episode", "64-bit", code="too_large")
+    for field, value, words in (("modality", "x" * 70_000, "longer than 64"),
+                                ("action", "Look Around", "snake_case")):
+        d = _wire("Features")
+        d[field] = value  # it would name the key features/<modality>: zenoh cannot send that
+        _reject(d, m.Features, field, words)
+        d = _wire("RawSensing")
+        d[field] = value
+        _reject(d, m.RawSensing, field, words)

@@ -117,3 +117,9 @@ def test_an_invalid_key_expression_is_named(bad, words):
 def test_sub_chunk_wildcards_are_refused_not_misread():
     with pytest.raises(keys.KeyExprError, match="sub-chunk"):
         keys.intersects("saguri/@v1/r1/raw/l$*", "saguri/@v1/r1/raw/look")
+
+
+def test_a_key_chunk_has_at_most_64_characters():
+    assert keys.chunk("a" * keys.MAX_CHUNK, "modality")
+    with pytest.raises(keys.KeyExprError, match="longer than 64"):
+        keys.features("robot", "a" * (keys.MAX_CHUNK + 1))

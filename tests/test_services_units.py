@@ -161,5 +161,6 @@ def test_inference_rejects_an_unknown_initial_action_and_keeps_its_episode(model
     bus.publish(keys.episode(ROBOT), encode(ev))
     bus.publish(keys.episode(ROBOT), encode(bad))
     _drain(s)
-    assert s.counters["handler_errors"] == 1
+    # Refused as bad input naming the field (no traceback), not counted as a service bug.
+    assert s.counters["rejected.unknown_name"] == 1 and s.counters["handler_errors"] == 0
     assert list(s.episodes) == [1] and s.episodes[1].initial == ("v",)

@@ -23,6 +23,7 @@ import numpy as np
 
 from shared.contract import encode, keys
 from shared.contract import messages as m
+from shared.contract.actions import action_map
 
 NESTED = b"\x81\xa1a" * 10000 + b"\xc0"  # 30 KB of maps in maps
 SOURCE = "fuzz/f0"
@@ -60,7 +61,7 @@ def targets(robot: str, model: m.ModelReply, services: list[str],
     mods = list(model.modalities)
     vocab = {mod: p.shape[1] for mod, p in zip(mods, model.phi, strict=True)}
     n_cat = model.beta.shape[0]
-    act = dict(model.action_modality) or {f"sense_{mod}": mod for mod in mods}
+    act = action_map(mods, dict(model.action_modality))  # the world's actions
     first_act, first_mod = next(iter(act.items()))
     bag = {first_mod: _bag(vocab[first_mod], rng)}
 

@@ -196,6 +196,8 @@ class Service:
     def _run_handler(self, handler, key: str, *args) -> None:
         try:
             handler(*args)
+        except ContractError as e:  # valid on the wire, but not for this service's world
+            self.faults.note("rejected", key, e.code, str(e))
         except Exception as e:  # noqa: BLE001 - a handler bug costs one message, not the service
             self.faults.note("handler_errors", key, type(e).__name__,
                              f"handler failed: {type(e).__name__}: {e}", e)

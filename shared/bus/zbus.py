@@ -15,6 +15,8 @@ from shared.config import BusConfig
 from shared.contract import keys
 
 log = logging.getLogger("saguri.bus")
+MAX_PUBLISHERS = 256  # declared publishers kept per session (keys can come from messages, e.g.
+# features/<modality>: a stream of made-up names must not grow them without end)
 
 
 class _Query:
@@ -61,6 +63,9 @@ class ZenohBus:
             with self._lock:
                 pub = self._publishers.get(key)
                 if pub is None:
+                    if len(self._publishers) >= MAX_PUBLISHERS:  # the oldest goes
+                        oldest = next(iter(self._publishers))
+                        self._publishers.pop(oldest).undeclare()
                     pub = self._publishers[key] = self.session.declare_publisher(
                         key, **put_options(key))
         return pub

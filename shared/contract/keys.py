@@ -35,10 +35,19 @@ class KeyExprError(ContractError):
         super().__init__(field, message)
 
 
+MAX_CHUNK = 64  # characters: a key must fit zenoh's batch (a longer one made it panic)
+
+
 def chunk(value: str, what: str) -> str:
-    """Validate one key chunk (robot, action, modality, service, instance): snake_case."""
+    """Validate one key chunk (robot, action, modality, service, instance): snake_case, at
+    most ``MAX_CHUNK`` characters."""
     if not isinstance(value, str) or not _CHUNK.match(value):
-        raise KeyExprError(f"{what} {value!r} is not a lowercase snake_case key chunk")
+        shown = value if not isinstance(value, str) or len(value) <= MAX_CHUNK else (
+            value[:MAX_CHUNK] + "...")
+        raise KeyExprError(f"{what} {shown!r} is not a lowercase snake_case key chunk")
+    if len(value) > MAX_CHUNK:
+        raise KeyExprError(f"{what} {value[:MAX_CHUNK]!r}... is longer than {MAX_CHUNK} "
+                           "characters")
     return value
 
 

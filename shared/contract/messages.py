@@ -126,8 +126,8 @@ class RawSensing(Message, tag="raw_sensing"):
     MODALITY_FIELDS = ("modality",)
 
     def __post_init__(self):
-        v.name("action", self.action)
-        v.name("modality", self.modality)
+        v.key_chunk("action", self.action)
+        v.key_chunk("modality", self.modality)
         v.number("duration_s", self.duration_s, minimum=0.0)
         for k, a in self.data.items():
             v.array(f"data.{k}", a)
@@ -142,7 +142,8 @@ class Features(Message, tag="features"):
     MODALITY_FIELDS = ("modality",)
 
     def __post_init__(self):
-        v.name("modality", self.modality)
+        v.key_chunk("action", self.action)
+        v.key_chunk("modality", self.modality)
         self.counts = v.counts("counts", self.counts)
 
 

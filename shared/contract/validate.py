@@ -72,10 +72,26 @@ def number(field: str, x, minimum: float | None = None) -> float:
     return float(x)
 
 
+INT64_MAX = 2**63 - 1  # every integer of the contract fits an int64 (numpy, rerun, MCAP)
+
+
 def non_negative_int(field: str, x) -> int:
     if isinstance(x, bool) or not isinstance(x, int) or x < 0:
         raise ContractError(field, f"must be a non-negative integer, got {x!r}")
+    if x > INT64_MAX:
+        raise ContractError(field, f"{x} does not fit a 64-bit signed integer", "too_large")
     return x
+
+
+def key_chunk(field: str, x) -> str:
+    """A name that becomes a key chunk (an action in raw/<action>, a modality in
+    features/<modality>): lowercase snake_case, at most ``keys.MAX_CHUNK`` characters."""
+    from shared.contract.keys import KeyExprError, chunk
+
+    try:
+        return chunk(x, field)
+    except KeyExprError as e:
+        raise ContractError(field, e.detail) from None
 
 
 def name(field: str, x) -> str:
