@@ -237,3 +237,12 @@ def test_integers_fit_int64_and_names_in_keys_are_key_chunks():
         d = _wire("RawSensing")
         d[field] = value
         _reject(d, m.RawSensing, field, words)
+
+
+def test_an_action_lasts_at_most_an_hour():
+    d = _wire("RawSensing")
+    d["duration_s"] = 1e300  # finite, but a viewer's clock summing it would overflow
+    _reject(d, m.RawSensing, "duration_s", "<= 3600")
+    d = _wire("EpisodeEvent")
+    d["action_duration"]["look"] = 1e9
+    _reject(d, m.EpisodeEvent, "action_duration.look", "<= 3600")

@@ -31,5 +31,7 @@ def test_a_thousand_fuzzed_payloads_end_no_service(tmp_path, model_dir, exp1_dir
         counters = r["status_counters"][service]
         assert counters.get("rejected", 0) + counters.get("queries_rejected", 0) > 0, service
         assert counters.get("rejected.too_large", 0) > 0, service  # the nested map, at least
+        assert counters.get("handler_errors", 0) + counters.get("queries_failed", 0) == 0, (
+            service, counters)  # no service bug reached
     assert r["status_counters"]["recorder"]["recorded"] > 500
     assert r["tracebacks"] == {name: 0 for name in r["tracebacks"]}

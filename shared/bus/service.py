@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import logging
 import queue
-import signal
 import threading
 import time
 from collections import Counter
@@ -27,6 +26,7 @@ from typing import Any, ClassVar
 from shared.bus.base import Bus, Handle
 from shared.bus.client import request
 from shared.bus.faults import FaultLog
+from shared.bus.process import install_signals, open_bus, versions
 from shared.bus.zconfig import instance_name
 from shared.config import ConfigError, ServiceConfig
 from shared.contract import ContractError, Known, decode, encode, keys
@@ -35,18 +35,6 @@ from shared.contract import messages as m
 __all__ = ["Service", "request", "versions"]
 log = logging.getLogger("saguri.service")
 _WAKE = object()
-
-
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {}
-    for dist, name in (("saguri", "saguri"), ("eclipse-zenoh", "zenoh")):
-        try:
-            out[name] = version(dist)
-        except PackageNotFoundError:
-            out[name] = "unknown"
-    return out
 
 
 class Service:
@@ -282,9 +270,9 @@ class Service:
         return n
 
     def run(self) -> int:
-        restore = _install_signals(self.stop)
+        restore = install_signals(self.stop)
         try:
-            opener = nullcontext(self.bus) if self.bus is not None else _open(self.cfg.bus)
+            opener = nullcontext(self.bus) if self.bus is not None else open_bus(self.cfg.bus)
             with opener as bus:
                 self.bus = bus
                 self._serve_forever()
@@ -318,16 +306,3 @@ class Service:
             self._handles.clear()
             self.teardown()
             log.info("%s stopped", self.source)
-
-
-def _open(bus_cfg):
-    from shared.bus.zbus import ZenohBus
-
-    return ZenohBus.open(bus_cfg)
-
-
-def _install_signals(stop: Callable[[], None]) -> Callable[[], None]:
-    if threading.current_thread() is not threading.main_thread():
-        return lambda: None
-    previous = {s: signal.signal(s, lambda *_: stop()) for s in (signal.SIGINT, signal.SIGTERM)}
-    return lambda: [signal.signal(s, h) for s, h in previous.items()]

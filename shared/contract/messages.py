@@ -103,7 +103,7 @@ class EpisodeEvent(Message, tag="episode_event"):
         v.name("object_id", self.object_id)
         v.name("world", self.world)
         for a, d in self.action_duration.items():
-            if v.number(f"action_duration.{a}", d) <= 0:  # a planner charges it as a cost
+            if v.number(f"action_duration.{a}", d, maximum=v.MAX_ACTION_S) <= 0:  # a cost
                 raise ContractError(f"action_duration.{a}", f"must be > 0 seconds, got {d}")
         if self.action_modality:  # the world announced its actions: the rest must use them
             for a in self.action_duration:
@@ -128,7 +128,7 @@ class RawSensing(Message, tag="raw_sensing"):
     def __post_init__(self):
         v.key_chunk("action", self.action)
         v.key_chunk("modality", self.modality)
-        v.number("duration_s", self.duration_s, minimum=0.0)
+        v.number("duration_s", self.duration_s, minimum=0.0, maximum=v.MAX_ACTION_S)
         for k, a in self.data.items():
             v.array(f"data.{k}", a)
 

@@ -62,13 +62,19 @@ def counts(field: str, a) -> np.ndarray:
     return a.astype(np.int64, copy=False)
 
 
-def number(field: str, x, minimum: float | None = None) -> float:
+MAX_ACTION_S = 3600.0  # the longest a sensing action may take (seconds)
+
+
+def number(field: str, x, minimum: float | None = None,
+           maximum: float | None = None) -> float:
     if isinstance(x, bool) or not isinstance(x, int | float):
         raise ContractError(field, f"expected a number, got {type(x).__name__}")
     if not math.isfinite(x):
         raise ContractError(field, "is NaN or infinite")
     if minimum is not None and x < minimum:
         raise ContractError(field, f"must be >= {minimum}, got {x}")
+    if maximum is not None and x > maximum:
+        raise ContractError(field, f"must be <= {maximum}, got {x}")
     return float(x)
 
 
