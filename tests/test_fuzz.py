@@ -18,8 +18,7 @@ def test_a_thousand_fuzzed_payloads_end_no_service(tmp_path, model_dir, exp1_dir
     assert r["service_exits"] == 0, r["exited"]
     assert set(r["exit_codes"].values()) == {0}, r["exit_codes"]  # and each stops cleanly
     kinds = {keys.kind_of(k) for k in r["keys"]}
-    assert kinds == {"raw", "features", "belief", "decision", "episode", "status", "plan",
-                     "posterior", "model"}
+    assert kinds == {kind for kind in keys.BY_KIND if kind != "alive"}  # every key kind
     assert r["published"] + r["queries"] == 1000 and r["queries"] > 50
     assert r["unanswered"] == 0 and r["replies_undecodable"] == 0
     assert r["replies_error"] > 0 and r["valid_queries"] > 5

@@ -94,6 +94,10 @@ def targets(robot: str, model: m.ModelReply, services: list[str],
         Target(keys.posterior(robot), True, m.PosteriorQuery(header=h(), observation=bag,
                                                              seed=3, n_samples=32)),
         Target(keys.model(robot), True, m.ModelQuery(header=h())),
+        Target(keys.served(robot, "plan"), False, m.ServedQuery(
+            header=h(1), kind="plan", client="fuzz/f0", query=m.PlanQuery(
+                header=h(1), observation=bag, seed=3), reply=m.PlanReply(
+                header=h(1), action=first_act, remaining=m.Gain(0.5, 0.01)))),
     ]
     for service in services:
         out.append(Target(keys.status(robot, service), False, m.Status(
