@@ -14,10 +14,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal, get_args
 
 from shared.config import ConfigError, ServiceConfig
+from shared.limits import COUNT, COUNT_OR_OFF, N_BURNIN, N_SAMPLES, POSITIVE_SECONDS, Policy
 
-WORLDS = ("dataset", "synthetic", "mujoco")
+WorldKind = Literal["dataset", "synthetic", "mujoco"]
+WORLDS: tuple[str, ...] = get_args(WorldKind)
 PARAMS_FILE = "params.npz"
 CODEBOOKS_FILE = "codebooks.npz"
 
@@ -43,10 +46,25 @@ class ModelConfig:
             return Path(self.dir) / CODEBOOKS_FILE
         return None
 
+    def check(self, need_params: bool = True) -> None:
+        """Refuse, naming the key, a model the configuration names but that is not there
+        (``need_params``: a service that cannot run without the parameters)."""
+        if self.dir and not Path(self.dir).is_dir():
+            raise ConfigError(f"model.dir: {self.dir} is not a directory (write a model there "
+                              f"with `saguri train --out {self.dir}`)")
+        for key, value in (("model.params", self.params), ("model.codebooks", self.codebooks)):
+            if value and not Path(value).is_file():
+                raise ConfigError(f"{key}: {value} not found")
+        if need_params and not self.params:
+            path = self.params_path()
+            if not path.is_file():
+                raise ConfigError(f"model.dir: {self.dir} has no {PARAMS_FILE} (write a model "
+                                  f"there with `saguri train --out {self.dir}`)")
+
 
 @dataclass
 class WorldConfig:
-    kind: str = "dataset"  # dataset | synthetic | mujoco
+    kind: WorldKind = "dataset"
     data: str = ""  # dataset directory ("" -> $SAGURI_DATA or the paper's data)
     split: str = ""  # "" -> test (dataset, synthetic) or novel (mujoco)
     synthetic_seed: int = 0  # generator seed of the synthetic world
@@ -57,28 +75,35 @@ class EpisodeConfig:
     seed: int = 0  # base seed; episode i's seed = derive_seed(seed, "episode", i, object_id)
     objects: list[str] = field(default_factory=list)  # [] -> every object of the split
     initial: list[str] = field(default_factory=lambda: ["look"])  # actions before planning
-    max_actions: int = 0  # safety cap on actions after the initial ones (0: no cap)
-    repeat: int = 1  # passes over the object list (0: forever)
+    max_actions: Annotated[int, COUNT] = 0  # cap on actions after the initial ones (0: none)
+    repeat: Annotated[int, COUNT] = 1  # passes over the object list (0: forever)
     wait_for: list[str] = field(default_factory=lambda: ["features", "inference", "planner"])
-    decision_timeout_s: float = 30.0  # end an episode ("timeout") if no decision comes
+    # end an episode ("timeout") if no decision comes
+    decision_timeout_s: Annotated[float, POSITIVE_SECONDS] = 30.0
 
 
 @dataclass
 class InferenceConfig:
-    n_samples: int = 1000  # posterior samples K of recognition
-    n_burnin: int = 50
+    n_samples: Annotated[int, N_SAMPLES] = 1000  # posterior samples K of recognition
+    n_burnin: Annotated[int, N_BURNIN] = 50
 
 
 @dataclass
 class PlannerConfig:
-    policy: str = "greedy"  # greedy | lazy_greedy | cost_aware | random
-    budget: int = -1  # at most this many actions after the initial ones (-1: no limit)
-    stop_threshold: float = -1.0  # stop when the remaining divergence < this (nats; -1: off)
-    time_budget: float = -1.0  # seconds of actions after the initial ones (-1: no limit)
-    n_samples: int = 1000  # recognition samples for plan queries carrying bags
-    n_burnin: int = 50
-    model_source: str = "auto"  # auto (file if model.dir/params set, else query) | file | query
-    model_timeout_s: float = 60.0  # how long to keep asking inference for the model
+    policy: Policy = "greedy"
+    budget: Annotated[int, COUNT_OR_OFF] = -1  # actions after the initial ones (-1: no limit)
+    # stop when the remaining divergence < this (nats; -1: off)
+    stop_threshold: Annotated[float, COUNT_OR_OFF] = -1.0
+    time_budget: Annotated[float, COUNT_OR_OFF] = -1.0  # seconds of actions (-1: no limit)
+    n_samples: Annotated[int, N_SAMPLES] = 1000  # recognition samples for plan queries of bags
+    n_burnin: Annotated[int, N_BURNIN] = 50
+    model_source: Literal["auto", "file", "query"] = "auto"  # auto: file if model.dir/params
+    # how long to keep asking inference for the model
+    model_timeout_s: Annotated[float, POSITIVE_SECONDS] = 60.0
+
+    def model_from_file(self, model: ModelConfig) -> bool:
+        return self.model_source == "file" or (self.model_source == "auto"
+                                               and bool(model.dir or model.params))
 
 
 @dataclass

@@ -17,8 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from shared.errors import SaguriError
 
-class ModelFileError(ValueError):
+
+class ModelFileError(SaguriError, ValueError):
     """A model file is missing, corrupt, of another kind or version, or fails validation."""
 
 

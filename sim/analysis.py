@@ -13,7 +13,7 @@ from itertools import combinations
 
 import numpy as np
 
-from shared.data.dataset import load_dataset
+from shared.data.dataset import DatasetError, load_dataset
 from shared.model.metrics import adjusted_rand_index
 from shared.model.mhdp import MHDP
 
@@ -36,7 +36,7 @@ def _names(root) -> dict[int, str]:
 def analyse(root, n_seeds: int = 5, n_iter: int = 200, n_burnin: int = 100) -> dict:
     ds = load_dataset(root)
     if ds.labels is None:
-        raise ValueError(f"{root}: no labels.csv; the analysis needs reference groups")
+        raise DatasetError(f"{root}: no labels.csv; the analysis needs reference groups")
     labels = ds.labels
     groups = sorted(set(int(g) for g in labels))
     names = _names(ds.root)

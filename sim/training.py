@@ -40,11 +40,14 @@ from tqdm import tqdm
 from shared.agentconfig import CODEBOOKS_FILE, PARAMS_FILE, WorldConfig
 from shared.features import extract, fit_codebooks
 from shared.model.seeds import derive_seed
+from sim.world import WorldError
 
 
-def _check_trials(trials) -> None:
-    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
-        raise ValueError(f"trials must be an int >= 1, got {trials!r}")
+def _check_counts(**counts) -> None:
+    """Refuse, before any work, a count that is not an int >= 1."""
+    for name, value in counts.items():
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise WorldError(f"{name} must be an int >= 1, got {value!r}")
 
 
 def observe(world, object_ids, trials: int, seed_of: Callable[[str, str, int], int],
@@ -78,7 +81,7 @@ def train(out: Path, world: WorldConfig, seed: int = 0, trials: int = 2, iters: 
     from shared.model.warmup import warm_up
     from sim.worlds import make_world
 
-    _check_trials(trials)
+    _check_counts(trials=trials, iters=iters, chains=chains)
     t0 = time.perf_counter()
     lw = make_world(world, "training")
     w = lw.world
@@ -157,14 +160,14 @@ def collect(out, trials: int = 3, seed: int = 0, sizes: dict[str, int] | None = 
     from sim.mujoco.objects import NOVEL, TRAINING
     from sim.mujoco.world import MujocoWorld
 
-    _check_trials(trials)
+    _check_counts(trials=trials)
     out = Path(out)
     world = MujocoWorld()
     modalities = modality_order(list(world.action_modality.values()))
     sizes = dict(codebook_sizes(modalities) if sizes is None else sizes)
     if set(sizes) != set(modalities):
         world.close()
-        raise ValueError(f"sizes: one codebook size for each of {', '.join(modalities)} "
+        raise WorldError(f"sizes: one codebook size for each of {', '.join(modalities)} "
                          f"needed, got {', '.join(map(repr, sizes)) or 'none'}")
     splits = (("training", TRAINING, trials), ("test", TRAINING, 1), ("novel", NOVEL, 1))
     t0 = time.perf_counter()

@@ -17,10 +17,12 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from shared.errors import SaguriError
+
 __all__ = ["RawObservation", "World", "WorldError", "check_action"]
 
 
-class WorldError(ValueError):
+class WorldError(SaguriError, ValueError):
     """An unknown object, action or split was asked of a world."""
 
 

@@ -34,18 +34,32 @@ def _dataset(data: str):
     return load_dataset(Path(data) if data else default_data_dir())
 
 
-def make_world(cfg: WorldConfig, split: str | None = None) -> Labelled:
-    """The configured world serving `split` (default: cfg.split, else the kind's default)."""
+def check_world(cfg: WorldConfig, split: str | None = None) -> str:
+    """The split `make_world` will serve; a ConfigError naming the key if the section cannot
+    make a world (checked without building it)."""
     if cfg.kind not in WORLDS:
         raise ConfigError(f"world.kind: expected one of {', '.join(WORLDS)}, got {cfg.kind!r}")
     split = split or cfg.split or default_split(cfg.kind)
     if cfg.kind == "mujoco":
-        from sim.mujoco.objects import CATEGORIES, SPLITS
-        from sim.mujoco.world import MujocoWorld
+        from sim.mujoco.objects import SPLITS
 
         if split not in SPLITS:
             raise ConfigError(f"world.split: mujoco splits are {', '.join(SPLITS)}, "
                               f"got {split!r}")
+    elif split not in ("training", "test"):
+        raise ConfigError(f"world.split: {cfg.kind} splits are training, test; got {split!r}")
+    if cfg.kind == "dataset" and cfg.data and not Path(cfg.data).is_dir():
+        raise ConfigError(f"world.data: {cfg.data} is not a directory")
+    return split
+
+
+def make_world(cfg: WorldConfig, split: str | None = None) -> Labelled:
+    """The configured world serving `split` (default: cfg.split, else the kind's default)."""
+    split = check_world(cfg, split)
+    if cfg.kind == "mujoco":
+        from sim.mujoco.objects import CATEGORIES, SPLITS
+        from sim.mujoco.world import MujocoWorld
+
         return Labelled(MujocoWorld(), {o.object_id: o.group for o in SPLITS[split]}, split,
                         {i + 1: c for i, c in enumerate(CATEGORIES)})
     from sim.dataset_world import DatasetWorld, object_id
@@ -60,8 +74,6 @@ def make_world(cfg: WorldConfig, split: str | None = None) -> Labelled:
         dataset = Dataset(root=Path(f"synthetic{cfg.synthetic_seed}"),
                           modalities=syn.modalities, training=syn.training, test=syn.test,
                           labels=syn.labels)
-    if split not in ("training", "test"):
-        raise ConfigError(f"world.split: {cfg.kind} splits are training, test; got {split!r}")
     world = DatasetWorld(dataset, split)
     labels = {} if dataset.labels is None else {
         object_id(j): int(g) for j, g in enumerate(dataset.labels)}

@@ -1,41 +1,160 @@
-"""Bad command-line input: one line on stderr naming what is wrong, exit code 2, no output."""
+"""Mistakes a user makes: one line ``saguri: error: ...`` on stderr naming what is wrong, exit
+code 2, nothing done. In process for pure command-line mistakes; as real processes (a real
+router, a real port held by another socket) where the mistake is about the bus."""
 
 from __future__ import annotations
 
+import json
+import socket
+import subprocess
+import time
+
 import pytest
+from bus_fixtures import REPO, free_port, saguri_argv
 
 from services.cli.main import main
+
+
+def one_error_line(err: str) -> str:
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert lines[0].startswith("saguri: error: "), err
+    assert "Traceback" not in err
+    return lines[0]
 
 
 @pytest.mark.parametrize("argv, words", [
     (["sim", "collect", "--out", "{out}", "--sizes", "v=10"],
      ["sizes:", "v, as, ah, h", "got 'v'"]),
     (["train", "--out", "{out}", "--trials", "0"], ["trials must be an int >= 1, got 0"]),
-    (["train", "--out", "{out}", "--chains", "0"], ["n_chains: must be an integer >= 1, got 0"]),
+    (["train", "--out", "{out}", "--chains", "0"], ["chains must be an int >= 1, got 0"]),
     (["experiment", "exp1", "--data", "{out}", "--out", "{out}", "--chains", "0"],
      ["--chains must be >= 1", "got 0"]),
+    (["sim", "collect", "--sizes", "v=25,as=25,ah=25,h=5,v=9", "--out", "{out}"],
+     ["--sizes: 'v' given twice"]),
+    (["sim", "collect", "--sizes", "v=25,as=0", "--out", "{out}"],
+     ["--sizes: expected MODALITY=N"]),
+    (["experiment", "exp1", "--data", "{out}", "--weights", "v=3,v=4", "--out", "{out}"],
+     ["--weights: 'v' given twice"]),
+    (["plan", "--bag", "v=1,2", "--bag", "v=3,4", "--connect", "tcp/127.0.0.1:9"],
+     ["--bag v: given twice"]),
+    (["plan", "--bag", "v=1,2", "--timeout", "0"], ["plan: argument --timeout", "> 0"]),
+    (["nosuch"], ["argument COMMAND: invalid choice: 'nosuch'", "see `saguri --help`"]),
+    (["run", "nosuch"], ["run: unknown service 'nosuch' (available:", "planner"]),
+    (["run", "cli"], ["run: 'cli' is not a service"]),
+    (["launch", "{out}/missing.toml"], ["configuration file", "missing.toml not found"]),
+    (["replay", "{out}/missing.mcap", "--mode", "offline"], ["missing.mcap not found"]),
+    (["replay", "{out}/missing.mcap"], ["replay: give --mode"]),
+    (["run", "planner", "--mode", "peer"], ["run planner: argument --mode", "'peer'"]),
+    (["router", "--set", "bus.mode=peer"], ["bus.mode: expected one of client, router"]),
+    (["run", "planner", "--set", "planer.policy=greedy"], ["unknown configuration key 'planer'"]),
+    (["run", "planner", "--set", "planner.policy=psychic"],
+     ["planner: planner.policy: expected one of greedy, lazy_greedy, random, cost_aware"]),
+    (["run", "planner", "--set", "planner.n_samples=-5"], ["planner.n_samples: must be >= 2"]),
+    (["run", "inference", "--set", "inference.n_samples=0"], ["inference.n_samples: must be"]),
+    (["run", "features", "--set", "bus.queue_size=0"], ["bus.queue_size: must be >= 1, got 0"]),
+    (["run", "inference", "--set", "model.dir={out}/nomodel"],
+     ["inference: model.dir: ", "nomodel is not a directory", "saguri train --out"]),
+    (["run", "planner", "--set", "model.dir={tmp}"], ["model.dir: ", "has no params.npz"]),
+    (["run", "viewer", "--set", 'viewer.outputs=["serve"]', "--set", 'viewer.bind="0.0.0.0"'],
+     ["viewer.bind: the viewer's gRPC server would listen unencrypted", "insecure_listen"]),
+    (["run", "simdriver", "--set", 'world.split="novel"'],
+     ["world.split: dataset splits are training, test; got 'novel'"]),
 ])
-def test_bad_input_is_one_error_line_and_exit_2(tmp_path, capsys, argv, words):
+def test_a_mistake_is_one_error_line_and_exit_2(tmp_path, capsys, argv, words):
+    """Every one of these fails before any connection: no router runs in this test."""
     out = tmp_path / "out"
-    assert main([a.format(out=out) for a in argv]) == 2
-    err = capsys.readouterr().err.strip().splitlines()[-1]
-    assert err.startswith("saguri: error: ")
+    argv = [a.format(out=out, tmp=tmp_path) for a in argv]
+    if argv[0] in ("run", "router"):
+        argv += ["--connect", f"tcp/127.0.0.1:{free_port()}"]
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse's mistakes end the parser
+        code = e.code
+    assert code == 2
+    line = one_error_line(capsys.readouterr().err)
     for w in words:
-        assert w in err
+        assert w in line
     assert not out.exists()
 
 
-def test_plan_refuses_a_bag_given_twice_before_connecting():
-    with pytest.raises(SystemExit, match="--bag v: given twice"):
-        main(["plan", "--bag", "v=1,2", "--bag", "v=3,4", "--connect", "tcp/127.0.0.1:9"])
+def test_a_bug_keeps_its_traceback(monkeypatch):
+    """Only the project's errors become one line: an unexpected numpy error propagates."""
+    import numpy as np
+
+    import services.cli.train as train
+
+    def broken(args):
+        return np.zeros(2) @ np.zeros(3)  # ValueError from numpy, not a SaguriError
+
+    monkeypatch.setattr(train, "_run", broken)
+    with pytest.raises(ValueError, match="matmul"):
+        main(["train", "--out", "x"])
 
 
-@pytest.mark.parametrize("argv, words", [
-    (["sim", "collect", "--sizes", "v=25,as=25,ah=25,h=5,v=9"], "--sizes: 'v' given twice"),
-    (["sim", "collect", "--sizes", "v=25,as=0"], "--sizes: expected MODALITY=N"),
-    (["experiment", "exp1", "--data", "{out}", "--weights", "v=3,v=4"],
-     "--weights: 'v' given twice"),
-])
-def test_modality_int_lists_refuse_repeats_and_bad_items(tmp_path, argv, words):
-    with pytest.raises(SystemExit, match=words):
-        main([a.format(out=tmp_path) for a in argv] + ["--out", str(tmp_path / "o")])
+def _run(argv: list[str], timeout: float = 60) -> tuple[int, str, str]:
+    done = subprocess.run(saguri_argv(*argv), cwd=REPO, capture_output=True, text=True,
+                          timeout=timeout)
+    return done.returncode, done.stderr, done.stdout
+
+
+@pytest.mark.integration
+def test_no_router_reachable_is_one_line_and_exit_2():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    code, err, _ = _run(["plan", "--connect", endpoint, "--bag", "v=1,2,3"])
+    assert code == 2
+    line = one_error_line(err)
+    assert f"no router reachable at {endpoint}: nothing accepts connections there" in line
+    code, err, _ = _run(["run", "features", "--connect", endpoint])
+    assert code == 2
+    assert f"features: no router reachable at {endpoint}" in one_error_line(err)
+
+
+@pytest.mark.integration
+def test_port_in_use_is_one_line_and_exit_2():
+    with socket.socket() as held:
+        held.bind(("127.0.0.1", 0))
+        held.listen()
+        endpoint = f"tcp/127.0.0.1:{held.getsockname()[1]}"
+        code, err, _ = _run(["router", "--listen", endpoint])
+    assert code == 2
+    line = one_error_line(err)
+    assert f"router: cannot listen on {endpoint}" in line and "Address already in use" in line
+
+
+@pytest.mark.integration
+def test_misconfigured_launch_is_refused_at_once(tmp_path):
+    """A missing model stops the launch within seconds, naming model.dir (not after the
+    planner waited a minute for a model)."""
+    spec = tmp_path / "spec.toml"
+    port = free_port()
+    spec.write_text(f"""
+[launch]
+connect = "tcp/127.0.0.1:{port}"
+ready_timeout_s = 60
+[[process]]
+name = "router"
+command = ["saguri", "router", "--listen", "tcp/127.0.0.1:{port}"]
+service = "router"
+[[process]]
+name = "inference"
+run = "inference"
+""")
+    t0 = time.monotonic()
+    code, err, out = _run(["launch", str(spec), "--set", f"model.dir={tmp_path / 'nomodel'}"])
+    assert code == 2, err
+    assert time.monotonic() - t0 < 30
+    line = one_error_line(err)
+    assert line.startswith("saguri: error: inference exited with code 2 before it was ready")
+    assert "inference: model.dir: " in line and "nomodel is not a directory" in line
+    assert "[inference] saguri: error: inference: model.dir:" in out  # its own line, prefixed
+
+
+@pytest.mark.integration
+def test_a_zenoh_file_enabling_multicast_is_refused(tmp_path):
+    path = tmp_path / "z.json5"
+    path.write_text(json.dumps({"scouting": {"multicast": {"enabled": True}}}))
+    code, err, _ = _run(["router", "--listen", f"tcp/127.0.0.1:{free_port()}", "--set",
+                         f"bus.zenoh_config={path}"])
+    assert code == 2
+    assert f"bus.zenoh_config {path}: enables multicast scouting" in one_error_line(err)

@@ -40,10 +40,8 @@ def test_everything_else_is_kept():
 
 
 def test_negative_period_is_refused():
-    from services.nodes.recorder.service import Recorder, RecorderConfig
-    from shared.config import ConfigError
+    from services.nodes.recorder.service import RecorderConfig
+    from shared.config import ConfigError, load_config
 
-    cfg = RecorderConfig()
-    cfg.recorder.status_period_s = -1.0
-    with pytest.raises(ConfigError, match="status_period_s"):
-        Recorder(cfg)
+    with pytest.raises(ConfigError, match="recorder.status_period_s: must be >= 0, got -1"):
+        load_config(RecorderConfig, None, ["recorder.status_period_s=-1"])

@@ -9,6 +9,7 @@ import pytest
 
 from services.cli.experiment import parse_weights
 from shared.data.dataset import load_dataset
+from shared.errors import UsageError
 from shared.model.weights import (
     WeightSelectionError,
     auto_weights,
@@ -121,7 +122,7 @@ def test_parse_weights(tmp_path):
     path.write_text(json.dumps({"v": 3, "h": 4}))
     assert parse_weights(str(path))[1] == {"v": 3, "h": 4}
     for bad in ("v=abc", "v=0", "=3", "v170", str(tmp_path / "missing.json")):
-        with pytest.raises(SystemExit, match="--weights"):
+        with pytest.raises(UsageError, match="--weights"):
             parse_weights(bad)
 
 

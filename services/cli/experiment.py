@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from services.cli.parsing import modality_ints
+from shared.errors import UsageError
 
 SELECTED = ("selected: held-out cross-modal predictive likelihood, labels unused (MHDP fitted "
             "on training/, test/ observations as unlabeled held-out bags; "
@@ -18,7 +19,7 @@ SELECTED = ("selected: held-out cross-modal predictive likelihood, labels unused
 def _seeds(values: list[int] | None) -> list[int]:
     seeds = values or [0]
     if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
-        raise SystemExit(f"--seed: distinct non-negative integers, got {seeds}")
+        raise UsageError(f"--seed: distinct non-negative integers, got {seeds}")
     return seeds
 
 
@@ -48,11 +49,11 @@ def _weights_file(path: Path) -> tuple[dict, str]:
     try:
         doc = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
-        raise SystemExit(f"--weights {path}: cannot read a JSON file ({exc})") from None
+        raise UsageError(f"--weights {path}: cannot read a JSON file ({exc})") from None
     weights = doc.get("weights", doc) if isinstance(doc, dict) else None
     if not isinstance(weights, dict) or not weights or not all(
             isinstance(v, int | float) and not isinstance(v, bool) for v in weights.values()):
-        raise SystemExit(f"--weights {path}: expected {{modality: total}} or a select-weights "
+        raise UsageError(f"--weights {path}: expected {{modality: total}} or a select-weights "
                          f"file with a 'weights' object")
     if "criterion" in doc:
         return weights, f"selected ({doc['criterion']}), read from {path}"
@@ -91,7 +92,7 @@ def run_exp1(args) -> int:
     from shared.experiments.outputs import write_exp1
 
     if args.chains < 1 or args.burnin < 0:  # before the weight selection's minutes of work
-        raise ValueError(f"--chains must be >= 1 and --burnin >= 0, got {args.chains} and "
+        raise UsageError(f"--chains must be >= 1 and --burnin >= 0, got {args.chains} and "
                          f"{args.burnin}")
     weights, source, selection = _selection(args, Path(args.out))
     mhdp = {} if weights is None else {"modality_weights": weights}

@@ -3,14 +3,16 @@
 Each sub-command lives in its own module under `services.cli` and exposes
 `register(subparsers)`; the module adds its parser and sets `func` (called with the parsed
 arguments, returns an exit code). Modules are imported here, so adding a command is one line.
+A ``SaguriError`` from a command is one ``saguri: error:`` line and exit code 2; exit code 1
+means the command ran and its outcome is negative; anything else is a bug (traceback).
 """
 
 from __future__ import annotations
 
-import argparse
 import importlib
-import os
 import sys
+
+from shared.errors import EXIT_ERROR, ArgumentParser, run_reporting
 
 COMMAND_MODULES = [
     "services.cli.bench",
@@ -31,8 +33,8 @@ COMMAND_MODULES = [
 ]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(
         prog="saguri",
         description="Saguri: a robot agent that recognises objects by choosing which sensing "
         "action to perform next (MHDP categorisation + information-gain action selection).",
@@ -47,17 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    try:
-        return int(args.func(args) or 0)
-    except KeyboardInterrupt:
-        return 130
-    except ValueError as e:  # the project's bad-input errors (ConfigError, DatasetError, ...)
-        if os.environ.get("SAGURI_LOG", "").upper() == "DEBUG":
-            raise
-        print(f"saguri: error: {e}", file=sys.stderr)
-        return 2
+        parser.print_help(sys.stderr)
+        return EXIT_ERROR
+    return run_reporting(lambda: args.func(args))
 
 
 if __name__ == "__main__":

@@ -4,19 +4,20 @@
 
 Each ``--bag MODALITY=COUNTS`` is a comma-separated row of counts or a CSV file holding one
 row. Prints the next action, the IG table with standard errors and the expected remaining
-divergence (``--json``: the reply as JSON). Exit code 1 with a clear message if no planner
-answers within ``--timeout`` or the planner refuses the query.
+divergence (``--json``: the reply as JSON). If no planner answers within ``--timeout`` or the
+planner refuses the query: one ``saguri: error:`` line saying why, exit code 2.
 """
 
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from services.cli.parsing import positive_seconds
 from shared.bus.args import add_bus_arguments, config_from_args
+from shared.errors import UsageError
 
 
 def register(sub) -> None:
@@ -30,7 +31,8 @@ def register(sub) -> None:
     p.add_argument("--step", type=int, default=1, help="decision step (seeds derive from it)")
     p.add_argument("--candidates", default=None, help="comma-separated actions to consider")
     p.add_argument("--samples", type=int, default=None, help="posterior samples K")
-    p.add_argument("--timeout", type=float, default=10.0, help="seconds (default 10)")
+    p.add_argument("--timeout", type=positive_seconds, default=10.0,
+                   help="seconds (default 10)")
     p.add_argument("--json", action="store_true", help="print the reply as JSON")
     add_bus_arguments(p)
     p.set_defaults(func=_run)
@@ -39,20 +41,19 @@ def register(sub) -> None:
 def parse_bag(item: str) -> tuple[str, np.ndarray]:
     name, sep, value = item.partition("=")
     if not sep or not name:
-        raise SystemExit(f"--bag {item!r}: expected MODALITY=COUNTS or MODALITY=FILE")
+        raise UsageError(f"--bag {item!r}: expected MODALITY=COUNTS or MODALITY=FILE")
     text = Path(value).read_text() if Path(value).is_file() else value
     rows = [r for r in text.replace("\n", " ").replace(",", " ").split() if r]
     try:
         counts = np.array([int(x) for x in rows], dtype=np.int64)
     except ValueError:
-        raise SystemExit(f"--bag {name}: counts must be integers") from None
+        raise UsageError(f"--bag {name}: counts must be integers") from None
     if counts.size == 0 or np.any(counts < 0):
-        raise SystemExit(f"--bag {name}: needs non-negative integer counts")
+        raise UsageError(f"--bag {name}: needs non-negative integer counts")
     return name, counts
 
 
 def _run(args) -> int:
-    from shared.bus.base import QueryError
     from shared.bus.service import request
     from shared.bus.zbus import ZenohBus
     from shared.contract import keys
@@ -63,18 +64,14 @@ def _run(args) -> int:
     obs = {}
     for name, counts in map(parse_bag, args.bag):
         if name in obs:
-            raise SystemExit(f"--bag {name}: given twice")
+            raise UsageError(f"--bag {name}: given twice")
         obs[name] = counts
     cands = args.candidates.split(",") if args.candidates else None
     q = m.PlanQuery(header=m.header(robot, "cli/plan", 0, args.step), observation=obs,
                     policy=args.policy, candidates=cands, seed=args.seed,
                     n_samples=args.samples)
-    try:
-        with ZenohBus.open(cfg.bus) as bus:
-            reply = request(bus, keys.plan(robot), q, m.PlanReply, args.timeout)
-    except QueryError as e:
-        print(f"saguri plan: {e}", file=sys.stderr)
-        return 1
+    with ZenohBus.open(cfg.bus) as bus:
+        reply = request(bus, keys.plan(robot), q, m.PlanReply, args.timeout)
     gains = {a: [g.value, g.stderr] for a, g in reply.gains.items()}
     if args.json:
         print(json.dumps({"action": reply.action, "policy": reply.policy, "gains": gains,

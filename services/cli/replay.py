@@ -11,7 +11,8 @@
 
 The agent's configuration is the run's recorded one < --config < --set; the model is
 --model, else the configured model file if it is the recorded one, else the model attached
-to the run. Exit code: 0 when the replay reproduced the recording, 1 when it did not.
+to the run. Exit code: 0 when the replay reproduced the recording, 1 when it did not, 2 (one
+``saguri: error:`` line) when it could not run.
 """
 
 from __future__ import annotations
@@ -19,8 +20,8 @@ from __future__ import annotations
 import json
 import sys
 
-from shared.config import ConfigError
-from shared.recording import RunFileError, RunReader
+from shared.errors import UsageError
+from shared.recording import RunReader
 
 MODES = ("bus", "closed-loop", "offline")
 
@@ -88,26 +89,21 @@ def _evaluate(args, reader) -> int:
 
 def _run(args) -> int:
     if not args.mode and not args.to_rrd:
-        _say("saguri replay: give --mode bus|closed-loop|offline and/or --to-rrd OUT.rrd")
-        return 2
-    try:
-        reader = RunReader(args.run)
-        if reader.truncated:
-            _say(f"replay: warning: {reader.truncated}")
-        code = 0
-        if args.to_rrd:
-            from services.nodes.viewer.convert import to_rrd
+        raise UsageError("replay: give --mode bus|closed-loop|offline and/or --to-rrd OUT.rrd")
+    reader = RunReader(args.run)
+    if reader.truncated:
+        _say(f"replay: warning: {reader.truncated}")
+    code = 0
+    if args.to_rrd:
+        from services.nodes.viewer.convert import to_rrd
 
-            run_id = str(reader.meta.get("run_id") or "replay")
-            counts = to_rrd(reader.records(), args.to_rrd, run_id)
-            rows = sum(v for k, v in counts.items() if k not in ("rejected", "images_skipped"))
-            _say(f"replay: wrote {args.to_rrd} ({rows} rows, {counts.get('rejected', 0)} "
-                 "rejected)")
-        if args.mode == "bus":
-            code = _bus_mode(args, reader)
-        elif args.mode:
-            code = _evaluate(args, reader)
-        return code
-    except (RunFileError, ConfigError, ValueError) as e:
-        _say(f"saguri replay: error: {e}")
-        return 2
+        run_id = str(reader.meta.get("run_id") or "replay")
+        counts = to_rrd(reader.records(), args.to_rrd, run_id)
+        rows = sum(v for k, v in counts.items() if k not in ("rejected", "images_skipped"))
+        _say(f"replay: wrote {args.to_rrd} ({rows} rows, {counts.get('rejected', 0)} "
+             "rejected)")
+    if args.mode == "bus":
+        code = _bus_mode(args, reader)
+    elif args.mode:
+        code = _evaluate(args, reader)
+    return code

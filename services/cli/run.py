@@ -9,6 +9,7 @@ import re
 import sys
 
 from services import nodes
+from shared.errors import UsageError, run_reporting
 
 
 def available() -> list[str]:
@@ -26,20 +27,19 @@ def register(sub) -> None:
 
 
 def load(name: str):
-    """The ``main`` of service ``name``; a clear ``SystemExit`` message if there is none."""
+    """The ``main`` of service ``name``; a ``UsageError`` naming it if there is none."""
     if not re.fullmatch(r"[a-z][a-z0-9_]*", name):
-        raise SystemExit(f"saguri run: {name!r} is not a service "
-                         f"(available: {', '.join(available())})")
+        raise UsageError(f"run: {name!r} is not a service (available: {', '.join(available())})")
     try:
         module = importlib.import_module(f"services.nodes.{name}")
     except ModuleNotFoundError as e:
         if e.name == f"services.nodes.{name}":
-            raise SystemExit(f"saguri run: unknown service {name!r} "
+            raise UsageError(f"run: unknown service {name!r} "
                              f"(available: {', '.join(available())})") from None
         raise
     main = getattr(module, "main", None)
     if main is None:
-        raise SystemExit(f"saguri run: services.nodes.{name} has no main(argv)")
+        raise UsageError(f"run: services.nodes.{name} has no main(argv)")
     return main
 
 
@@ -49,4 +49,5 @@ def _run(args) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_run(argparse.Namespace(service=sys.argv[1], argv=sys.argv[2:])))
+    sys.exit(run_reporting(lambda: _run(argparse.Namespace(service=sys.argv[1],
+                                                           argv=sys.argv[2:]))))

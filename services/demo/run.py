@@ -73,22 +73,18 @@ def overrides(t: TrainSettings, e: EpisodeSettings, model: Path,
 def run_demo(t: TrainSettings, e: EpisodeSettings, spec_path: str | Path, cache: Path,
              retrain: bool = False, timeout_s: float = 600.0) -> int:
     """Train or reuse the model, launch the spec, run the episodes, print the report; the exit
-    code (0: every episode ended)."""
+    code (0: every episode ended; 1: some did not). A bad spec or a process that does not
+    start raises (its ``SaguriError``: one error line, exit code 2)."""
     from services.demo.view import Collector, print_report
-    from services.launcher import Launcher, LaunchError, load_spec
+    from services.launcher import Launcher, load_spec
     from shared.bus.zbus import ZenohBus
-    from shared.config import ConfigError
 
     t0 = time.perf_counter()
     model = cached_model(t, cache, retrain)
     t_model = time.perf_counter() - t0
     meta = json.loads((model / "train.json").read_text())
-    try:
-        spec = load_spec(spec_path)
-        spec = load_spec(spec_path, overrides(t, e, model, [p.service for p in spec.processes]))
-    except ConfigError as err:
-        print(f"demo: {err}", file=sys.stderr)
-        return 2
+    spec = load_spec(spec_path)
+    spec = load_spec(spec_path, overrides(t, e, model, [p.service for p in spec.processes]))
     run_id = time.strftime("demo_%Y%m%dt%H%M%Sz", time.gmtime())
     os.environ["SAGURI_RUN_ID"] = run_id  # recorder/viewer name their files after it
     launcher = Launcher(spec)
@@ -103,11 +99,6 @@ def run_demo(t: TrainSettings, e: EpisodeSettings, spec_path: str | Path, cache:
             collector = Collector(bus, spec.robot)
             ok = collector.wait(timeout_s)
         t_run = time.perf_counter() - t0 - t_model - t_launch
-    except LaunchError as err:
-        print(f"demo: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 130
     finally:
         stop.set()
         launcher.stop()

@@ -8,19 +8,15 @@ from dataclasses import replace
 
 from services.launcher.spec import LaunchSpec, ProcessSpec, load_spec
 from services.launcher.supervisor import Launcher, LaunchError, say
-from shared.config import ConfigError
 
 __all__ = ["LaunchError", "LaunchSpec", "Launcher", "ProcessSpec", "launch", "load_spec"]
 
 
 def launch(spec_path: str, only: list[str] = (), sets: list[str] = (),
            ready_timeout: float | None = None, connect: str | None = None) -> int:
-    """Run a launch spec until Ctrl-C/SIGTERM (exit 0) or a start failure (exit 1)."""
-    try:
-        spec = load_spec(spec_path, sets, only, connect)
-    except ConfigError as e:
-        say("launch", f"error: {e}")
-        return 2
+    """Run a launch spec until Ctrl-C/SIGTERM (exit 0). A bad spec (``ConfigError``) or a
+    process that does not start (``LaunchError``) raises, after every started process stopped."""
+    spec = load_spec(spec_path, sets, only, connect)
     if ready_timeout is not None:
         spec = replace(spec, ready_timeout_s=ready_timeout)
     stop = threading.Event()
@@ -33,9 +29,6 @@ def launch(spec_path: str, only: list[str] = (), sets: list[str] = (),
             say("launch", f"all {len(spec.processes)} processes ready; Ctrl-C stops them")
         launcher.supervise(stop)
         return 0
-    except LaunchError as e:
-        say("launch", f"error: {e}")
-        return 1
     finally:
         launcher.stop()
         for s, h in previous.items():

@@ -19,6 +19,7 @@ from shared.bus.base import QueryError
 from shared.bus.zbus import ZenohBus
 from shared.config import ServiceConfig, load_config
 from shared.contract import keys
+from shared.errors import SaguriError
 
 _print_lock = threading.Lock()
 
@@ -30,7 +31,7 @@ def say(name: str, line: str, stream=None) -> None:
         out.flush()
 
 
-class LaunchError(RuntimeError):
+class LaunchError(SaguriError, RuntimeError):
     """A process could not be started or did not become ready."""
 
 
@@ -44,6 +45,7 @@ class Running:
     ready: bool = False
     reader: threading.Thread | None = None
     history: list[int] = field(default_factory=list)  # exit codes
+    last_line: str = ""  # of its output: why it exited, when it says so
 
 
 class Launcher:
@@ -86,15 +88,17 @@ class Launcher:
                 out.close()  # the child holds its own descriptor
         r.started, r.ready, r.next_start = time.monotonic(), False, None
         if out is subprocess.PIPE:
-            r.reader = threading.Thread(target=self._pump, args=(r.spec.name, r.popen),
-                                        daemon=True)
+            r.reader = threading.Thread(target=self._pump, args=(r, r.popen), daemon=True)
             r.reader.start()
         say("launch", f"started {r.spec.name} (pid {r.popen.pid}): {' '.join(r.spec.argv)}")
 
     @staticmethod
-    def _pump(name: str, popen: subprocess.Popen) -> None:
+    def _pump(r: Running, popen: subprocess.Popen) -> None:
         for raw in iter(popen.stdout.readline, b""):
-            say(name, raw.decode("utf-8", "replace").rstrip("\n"))
+            line = raw.decode("utf-8", "replace").rstrip("\n")
+            if line.strip():
+                r.last_line = line
+            say(r.spec.name, line)
         popen.stdout.close()
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -122,7 +126,7 @@ class Launcher:
                 self.bus = ZenohBus.open(self.bus_cfg)
             except QueryError as e:
                 if time.monotonic() > deadline or (r.popen and r.popen.poll() is not None):
-                    raise LaunchError(f"cannot reach the router {self.spec.connect}: {e}") from None
+                    raise LaunchError(f"launcher: {e}") from None
                 time.sleep(0.1)
         # One watch per expected token (not alive/**): an ACL may grant only these keys.
         self._watches = [self.bus.watch_alive(self.token(r.spec), self._on_alive)
@@ -139,8 +143,10 @@ class Launcher:
             if r.ready or stop.is_set():
                 return
             if r.popen.poll() is not None:
+                r.reader.join(2)  # its last words
+                said = r.last_line.removeprefix("saguri: error: ")
                 raise LaunchError(f"{r.spec.name} exited with code {r.popen.returncode} "
-                                  "before it was ready")
+                                  "before it was ready" + (f" ({said})" if said else ""))
             if time.monotonic() > deadline:
                 raise LaunchError(f"{r.spec.name} not ready (no token {self.token(r.spec)}) "
                                   f"after {self.spec.ready_timeout_s:g} s")

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.errors import SaguriError
 from sim.world import RawObservation
 
 
-class Divergence(ValueError):
+class Divergence(SaguriError, ValueError):
     """The replayed agent asked for an observation the recording does not have."""
 
 

@@ -17,8 +17,9 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--config", "-c", metavar="FILE", help="TOML configuration file")
     g.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VAL",
                    help="override one configuration value (repeatable)")
-    g.add_argument("--mode", "-m", choices=("client", "peer", "router"),
-                   help="zenoh session mode (default: client)")
+    g.add_argument("--mode", "-m", choices=("client", "router"),
+                   help="zenoh session mode (default: client; never peer, which would listen "
+                   "on every interface around the router's TLS and access control)")
     g.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
                    help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
     g.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",

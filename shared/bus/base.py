@@ -10,8 +10,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Protocol
 
+from shared.errors import SaguriError
 
-class QueryError(RuntimeError):
+
+class QueryError(SaguriError, RuntimeError):
     """A query got no usable answer: nobody serves the key, the timeout passed, or the reply
     was an error (``code``/``field`` then say why)."""
 

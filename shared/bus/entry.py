@@ -8,8 +8,7 @@ import os
 import sys
 
 from shared.bus.args import add_bus_arguments, config_from_args
-from shared.bus.base import QueryError
-from shared.config import ConfigError
+from shared.errors import ArgumentParser, run_reporting
 
 
 def setup_logging() -> None:
@@ -25,20 +24,23 @@ def setup_logging() -> None:
 def service_main(cls, argv: list[str] | None = None, args: argparse.Namespace | None = None,
                  configure=None) -> int:
     """Parse the common flags (plus ``cls.add_arguments(parser)`` if defined), layer the
-    configuration, run the service. ``configure(cfg, args)`` may adjust the config."""
+    configuration, run the service. ``configure(cfg, args)`` may adjust the config. A
+    ``SaguriError`` (bad configuration, no router, ...) is one line ``saguri: error:
+    <service>: ...`` and exit code 2."""
     if args is None:
-        parser = argparse.ArgumentParser(prog=f"saguri run {cls.name}", description=cls.__doc__)
+        parser = ArgumentParser(prog=f"saguri run {cls.name}", description=cls.__doc__)
         add_bus_arguments(parser)
         if hasattr(cls, "add_arguments"):
             cls.add_arguments(parser)
         args = parser.parse_args(argv)
     setup_logging()
-    try:
+
+    def run() -> int:
         cfg = config_from_args(args, cls.config_class)
         if configure is not None:
             configure(cfg, args)
+        cls.check_config(cfg)
         service = cls.from_args(cfg, args) if hasattr(cls, "from_args") else cls(cfg)
         return service.run()
-    except (ConfigError, QueryError) as e:
-        logging.getLogger("saguri").error("%s: %s", cls.name, e)
-        return 2 if isinstance(e, ConfigError) else 1
+
+    return run_reporting(run, cls.name)

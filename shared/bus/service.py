@@ -67,6 +67,11 @@ class Service:
         self._t0 = time.monotonic()
 
     # -- to override -------------------------------------------------------------------------
+    @classmethod
+    def check_config(cls, cfg: Any) -> None:
+        """Refuse (``ConfigError`` naming the key) what this service cannot run with; called
+        when the configuration has loaded, before any connection (``service_main``)."""
+
     def setup(self) -> None:
         """Declare subscriptions and queryables (``subscribe``/``serve``), load models."""
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import re
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -37,6 +39,49 @@ class _Query:
         self._query.drop()
 
 
+def _accepts(endpoint: str, timeout: float = 0.5) -> bool | None:
+    """Whether a TCP connection to a tcp/tls/ws endpoint's address succeeds (None: cannot
+    tell for this protocol)."""
+    protocol, _, address = endpoint.partition("/")
+    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
+    if protocol not in ("tcp", "tls", "ws") or not port.isdigit():
+        return None
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
+def open_failure(bus: BusConfig, error: str) -> str:
+    """One line saying why a session did not open. Zenoh reports a refused TLS session (no
+    client certificate, one from another CA) exactly like an absent router -- "Unable to
+    connect", or "Timeout!" with a connect timeout -- so a plain TCP connection to the
+    endpoint tells the two apart."""
+    detail = re.sub(r"\s*at /\S+\.rs:\d+\.?", "", error).strip()
+    if bus.mode == "router":
+        hint = (" (another process, e.g. a router, listens there)"
+                if "Address already in use" in error else "")
+        return (f"cannot listen on {', '.join(bus.listen) or 'zenoh defaults'}{hint}: "
+                f"{detail}")
+    reasons = []
+    for endpoint in bus.connect:
+        accepts = _accepts(endpoint)
+        if accepts is False:
+            reasons.append(f"no router reachable at {endpoint}: nothing accepts connections "
+                           "there (is the router running? is the address right?)")
+        elif endpoint.startswith("tls/"):
+            why = "it accepts connections, so" if accepts else "if something listens there,"
+            reasons.append(f"no router answered at {endpoint} over TLS: {why} the TLS session "
+                           "was refused; check the certificate/CA (transport/link/tls/"
+                           "root_ca_certificate, connect_certificate, connect_private_key) or "
+                           "the address")
+        else:
+            reasons.append(f"no router answered at {endpoint} (something accepts connections "
+                           "there: is it a zenoh router? a TLS endpoint needs tls/)")
+    return "; ".join(reasons or ["no router endpoint"]) + f" (zenoh: {detail})"
+
+
 class ZenohBus:
     def __init__(self, session: zenoh.Session):
         self.session = session
@@ -48,8 +93,7 @@ class ZenohBus:
         try:
             return cls(zenoh.open(zenoh_config(bus)))
         except zenoh.ZError as e:
-            where = ", ".join(bus.listen if bus.mode == "router" else bus.connect)
-            raise QueryError(f"cannot open a zenoh {bus.mode} session ({where}): {e}") from None
+            raise QueryError(open_failure(bus, str(e))) from None
 
     def __enter__(self) -> ZenohBus:
         return self

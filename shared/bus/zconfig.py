@@ -1,8 +1,11 @@
 """Zenoh session configuration from ``BusConfig``, and each key's QoS from ``keys.KEYS``.
 
 Only overrides are applied on top of zenoh's defaults (or of a JSON5 file, e.g. TLS/ACL):
-mode, endpoints, multicast scouting off (always; it is absent on most CI machines and
-containers), then the user's ``KEY:VALUE`` inserts.
+mode, endpoints, multicast scouting off, then the user's ``KEY:VALUE`` inserts. It fails
+closed, naming the key: peer mode (a peer listens on every interface, around the router's TLS
+and access control) and multicast scouting are refused from every source (``bus.mode``, the
+file, ``bus.cfg``), a file's setting is never silently overridden, and a plain listener (tcp,
+udp, ws) on a non-loopback address needs ``bus.insecure_listen = true``.
 """
 
 from __future__ import annotations
@@ -13,10 +16,13 @@ import socket
 
 import zenoh
 
-from shared.config import BusConfig, ConfigError
+from shared.config import BusConfig, ConfigError, refuse_plain_listener
 from shared.contract import keys
 
 _CONGESTION = {"block": zenoh.CongestionControl.BLOCK, "drop": zenoh.CongestionControl.DROP}
+MODES = ("client", "router")
+ENCRYPTED = ("tls", "quic")  # listeners that authenticate and encrypt
+LOCAL = ("unixsock-stream", "unixpipe", "vsock")  # listeners other hosts cannot reach
 
 
 def free_loopback_port() -> int:
@@ -31,21 +37,62 @@ def instance_name(bus: BusConfig) -> str:
     return keys.chunk(name, "instance")
 
 
+def _get(conf: zenoh.Config, key: str):
+    return json.loads(conf.get_json(key))
+
+
+def _file_config(bus: BusConfig) -> zenoh.Config:
+    """The ``bus.zenoh_config`` file (or zenoh's defaults), refused if it asks for what the
+    bus never does; a key the file leaves unset reads as null."""
+    if not bus.zenoh_config:
+        return zenoh.Config()
+    where = f"bus.zenoh_config {bus.zenoh_config}"
+    try:
+        conf = zenoh.Config.from_file(bus.zenoh_config)
+    except Exception as e:  # zenoh raises its own ZError
+        raise ConfigError(f"{where}: {e}") from None
+    mode = _get(conf, "mode")
+    if mode is not None and mode != bus.mode:
+        raise ConfigError(f"{where}: sets mode {mode!r}, but this process runs as a "
+                          f"{bus.mode} (bus.mode); peer mode is never allowed")
+    if _get(conf, "scouting/multicast/enabled") not in (None, False):
+        raise ConfigError(f"{where}: enables multicast scouting, which the bus never uses "
+                          "(remove scouting/multicast/enabled or set it to false)")
+    return conf
+
+
+def _listeners(conf: zenoh.Config, mode: str) -> list[str]:
+    endpoints = _get(conf, "listen/endpoints") or []
+    if isinstance(endpoints, dict):
+        endpoints = endpoints.get(mode) or []
+    return [str(e) for e in endpoints]
+
+
+def check_listeners(bus: BusConfig, endpoints: list[str], key: str = "bus.listen") -> None:
+    """Refuse a plain listener (tcp, udp, ws, ...) on a non-loopback address unless
+    ``bus.insecure_listen`` says so; ``key`` names where the endpoints come from."""
+    for endpoint in endpoints:
+        protocol, _, address = endpoint.partition("/")
+        if protocol in ENCRYPTED or protocol in LOCAL:
+            continue
+        host = address.split("?")[0].split("#")[0].rpartition(":")[0] or address
+        refuse_plain_listener(bus, key, f"{endpoint} ({protocol}, no TLS)", host)
+
+
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
-    if bus.mode not in ("client", "peer", "router"):
-        raise ConfigError(f"bus.mode: expected client, peer or router, got {bus.mode!r}")
+    if bus.mode not in MODES:
+        raise ConfigError(f"bus.mode: expected client or router (never peer: a peer listens "
+                          f"on every interface, unauthenticated), got {bus.mode!r}")
     if bus.mode == "client" and not bus.connect:
         raise ConfigError("bus.connect: a client needs at least one router endpoint")
-    try:
-        conf = zenoh.Config.from_file(bus.zenoh_config) if bus.zenoh_config else zenoh.Config()
-    except Exception as e:  # zenoh raises its own ZError
-        raise ConfigError(f"bus.zenoh_config {bus.zenoh_config}: {e}") from None
+    conf = _file_config(bus)
+    file_listens = _get(conf, "listen/endpoints") != _get(zenoh.Config(), "listen/endpoints")
     conf.insert_json5("mode", json.dumps(bus.mode))
     if bus.connect:
         conf.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
     if bus.listen:
         conf.insert_json5("listen/endpoints", json.dumps(list(bus.listen)))
-    elif bus.mode == "client":
+    elif bus.mode == "client" and not file_listens:
         conf.insert_json5("listen/endpoints", "[]")
     conf.insert_json5("scouting/multicast/enabled", "false")
     for item in bus.cfg:
@@ -56,8 +103,15 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
             conf.insert_json5(key.strip(), value.strip())
         except Exception as e:
             raise ConfigError(f"bus.cfg {item!r}: {e}") from None
-    if json.loads(conf.get_json("scouting/multicast/enabled")) is not False:
-        raise ConfigError("multicast scouting must stay disabled")
+    if _get(conf, "scouting/multicast/enabled") is not False:
+        raise ConfigError("bus.cfg: multicast scouting must stay disabled")
+    if _get(conf, "mode") != bus.mode:
+        raise ConfigError(f"bus.cfg: sets mode {_get(conf, 'mode')!r}; the mode is bus.mode "
+                          "(client or router)")
+    from_cfg = any(item.strip().startswith("listen") for item in bus.cfg)
+    source = ("bus.cfg" if from_cfg else "bus.listen" if bus.listen or not file_listens
+              else f"bus.zenoh_config {bus.zenoh_config}")
+    check_listeners(bus, _listeners(conf, bus.mode), source)
     return conf
 
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from shared.errors import SaguriError
 
-class ContractError(ValueError):
+
+class ContractError(SaguriError, ValueError):
     """A message, key or value breaks the contract.
 
     ``field`` names the offending field as a dotted path from the message root (``""`` when the

@@ -20,6 +20,7 @@ from shared.contract import validate as v
 from shared.contract.errors import ContractError
 from shared.contract.keys import chunk
 from shared.contract.model_check import check_model_reply
+from shared.limits import N_SAMPLES, PARTICLES
 
 SCHEMA_VERSION = 1
 
@@ -158,8 +159,7 @@ class BeliefState(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     def __post_init__(self):
         self.posterior = v.probabilities("posterior", self.posterior, 1)
         self.particles = v.probabilities("particles", self.particles, 2)
-        if self.particles.shape[0] == 0:
-            raise ContractError("particles", "needs at least one particle")
+        v.within("particles", self.particles.shape[0], PARTICLES)
         if self.particles.shape[1] != self.posterior.shape[0]:
             raise ContractError("particles", f"has {self.particles.shape[1]} columns, "
                                 f"posterior has {self.posterior.shape[0]} categories")
@@ -233,8 +233,8 @@ class PlanQuery(Message, tag="plan_query"):
         if self.observation is not None:
             self.observation = _bags("observation", self.observation)
         v.non_negative_int("seed", self.seed)
-        if self.n_samples is not None and (v.non_negative_int("n_samples", self.n_samples) < 1):
-            raise ContractError("n_samples", "must be >= 1")
+        if self.n_samples is not None:
+            v.within("n_samples", v.non_negative_int("n_samples", self.n_samples), N_SAMPLES)
 
 
 class PlanReply(_Reply, tag="plan_reply"):
@@ -263,8 +263,8 @@ class PosteriorQuery(Message, tag="posterior_query"):
         if self.observation is not None:
             self.observation = _bags("observation", self.observation)
         v.non_negative_int("seed", self.seed)
-        if self.n_samples is not None and (v.non_negative_int("n_samples", self.n_samples) < 1):
-            raise ContractError("n_samples", "must be >= 1")
+        if self.n_samples is not None:
+            v.within("n_samples", v.non_negative_int("n_samples", self.n_samples), N_SAMPLES)
 
 
 class PosteriorReply(_Reply, tag="posterior_reply"):

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from shared.contract.errors import ContractError
+from shared.limits import Limit
 
 PROB_TOL = 1e-6
 
@@ -98,6 +99,14 @@ def key_chunk(field: str, x) -> str:
         return chunk(x, field)
     except KeyExprError as e:
         raise ContractError(field, e.detail) from None
+
+
+def within(field: str, x, limit: Limit):
+    """``x`` if ``limit`` allows it (the one definition the configuration uses too)."""
+    problem = limit.violation(x)
+    if problem:
+        raise ContractError(field, problem[1], problem[0])
+    return x
 
 
 def name(field: str, x) -> str:

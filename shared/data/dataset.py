@@ -20,12 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+from shared.errors import SaguriError
+
 PAPER_ORDER = ("v", "as", "ah", "h")
 _INT = re.compile(r"^\s*(-?)\d+\s*$")
 _SUFFIX = "data.csv"
 
 
-class DatasetError(ValueError):
+class DatasetError(SaguriError, ValueError):
     """A dataset directory or file is missing or malformed."""
 
 

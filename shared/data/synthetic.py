@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from shared.data.dataset import write_dataset
+from shared.data.dataset import DatasetError, write_dataset
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ class SyntheticData:
 
 def _check_int(name: str, value, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise ValueError(f"{name} must be an int >= {low}, got {value!r}")
+        raise DatasetError(f"{name} must be an int >= {low}, got {value!r}")
     return int(value)
 
 
@@ -78,8 +78,8 @@ def _partitions(rng, n_cat: int, n_groups: np.ndarray, min_separating: int,
         np.fill_diagonal(separated, min_separating)
         if separated.min() >= min_separating:
             return groups
-    raise ValueError(f"could not separate every category pair in {min_separating} modalities; "
-                     f"lower min_separating or use more groups")
+    raise DatasetError(f"could not separate every category pair in {min_separating} "
+                       "modalities; lower min_separating or use more groups")
 
 
 def generate_synthetic(seed: int = 0, n_types: int = 21, objects_per_type: int = 3,
@@ -98,10 +98,10 @@ def generate_synthetic(seed: int = 0, n_types: int = 21, objects_per_type: int =
     min_groups = _check_int("min_groups", min_groups, 1)
     max_groups = _check_int("max_groups", max_groups, min_groups)
     if max_groups > n_types:
-        raise ValueError(f"max_groups ({max_groups}) exceeds n_types ({n_types})")
+        raise DatasetError(f"max_groups ({max_groups}) exceeds n_types ({n_types})")
     min_separating = _check_int("min_separating", min_separating, 0)
     if not (np.isfinite(phi_concentration) and phi_concentration > 0):
-        raise ValueError(f"phi_concentration must be > 0, got {phi_concentration}")
+        raise DatasetError(f"phi_concentration must be > 0, got {phi_concentration}")
 
     rng = np.random.default_rng(seed)
     mods = tuple(f"m{i + 1:02d}" for i in range(n_modalities))

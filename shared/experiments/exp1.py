@@ -23,6 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from shared.data.dataset import load_dataset
+from shared.errors import SaguriError
 from shared.experiments.evaluation import ObjectResult, evaluate_object
 from shared.model.metrics import adjusted_rand_index
 from shared.model.mhdp import MHDP
@@ -36,7 +37,7 @@ STEP_KEYS = ("greedy", "lazy_greedy", "random_average", "best", "worst")
 TEST_SOURCES = ("data", "model")
 
 
-class ExperimentError(ValueError):
+class ExperimentError(SaguriError, ValueError):
     """Bad experiment settings or data unusable for the experiment."""
 
 

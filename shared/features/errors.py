@@ -1,5 +1,8 @@
 """The error every feature extractor raises on malformed input."""
 
 
-class FeatureError(ValueError):
+from shared.errors import SaguriError
+
+
+class FeatureError(SaguriError, ValueError):
     """Raw sensor data of the wrong shape, dtype or content (the message names the problem)."""

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from shared.features.errors import FeatureError
+
 
 def _sqdist(x: np.ndarray, c: np.ndarray) -> np.ndarray:
     return np.maximum((x * x).sum(1)[:, None] - 2.0 * x @ c.T + (c * c).sum(1)[None, :], 0.0)
@@ -22,15 +24,15 @@ def kmeans(x: np.ndarray, k: int, seed: int, n_iter: int = 100, max_points: int 
     """(k, D) centres fitted to the rows of x (a seeded subsample of at most max_points)."""
     x = np.asarray(x, dtype=np.float64)
     if x.ndim != 2 or x.shape[0] == 0:
-        raise ValueError(f"kmeans needs a non-empty (n, D) array, got shape {x.shape}")
+        raise FeatureError(f"kmeans needs a non-empty (n, D) array, got shape {x.shape}")
     if k < 1:
-        raise ValueError(f"kmeans needs k >= 1, got {k}")
+        raise FeatureError(f"kmeans needs k >= 1, got {k}")
     rng = np.random.default_rng(seed)
     if x.shape[0] > max_points:
         x = x[np.sort(rng.choice(x.shape[0], max_points, replace=False))]
     uniq = np.unique(x, axis=0)
     if uniq.shape[0] < k:
-        raise ValueError(f"kmeans: {uniq.shape[0]} distinct points cannot make {k} clusters")
+        raise FeatureError(f"kmeans: {uniq.shape[0]} distinct points cannot make {k} clusters")
     centers = [x[rng.integers(x.shape[0])]]
     d2 = _sqdist(x, np.asarray(centers)).ravel()
     for _ in range(1, k):

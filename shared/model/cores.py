@@ -23,6 +23,8 @@ import time
 
 import numba
 
+from shared.model.errors import ModelError
+
 WINDOW_S = 0.1  # the free cores are re-estimated at most this often
 MIN_PARALLEL_WORK = 4e6  # below this many inner-loop operations a call runs on one thread
 
@@ -41,7 +43,7 @@ def parse_policy(value: str | int) -> str | int:
             return v
         if v.isdigit() and int(v) >= 1:
             return int(v)
-    raise ValueError(f"kernel thread policy must be 'auto', 'all' or an integer >= 1, "
+    raise ModelError(f"kernel thread policy must be 'auto', 'all' or an integer >= 1, "
                      f"got {value!r}")
 
 

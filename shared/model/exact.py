@@ -19,6 +19,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.special import gammaln, logsumexp
 
+from shared.model.errors import ModelError
 from shared.model.infogain import check_n_features, check_stochastic
 
 
@@ -57,16 +58,16 @@ def exact_information_gain(particles, phis, n_features, max_outcomes: int = 2_00
     if isinstance(n_features, (int, np.integer)):
         n_features = [n_features] * len(phis)
     if len(n_features) != len(phis):
-        raise ValueError(
+        raise ModelError(
             f"n_features has {len(n_features)} entries for {len(phis)} modalities")
     ns = [check_n_features(f"n_features[{i}]", n) for i, n in enumerate(n_features)]
     for i, phi in enumerate(phis):
         if phi.shape[0] != particles.shape[1]:
-            raise ValueError(
+            raise ModelError(
                 f"phis[{i}] has {phi.shape[0]} rows but particles have {particles.shape[1]}")
     sizes = [math.comb(n + p.shape[1] - 1, p.shape[1] - 1) for p, n in zip(phis, ns, strict=True)]
     if math.prod(sizes) > max_outcomes:
-        raise ValueError(f"too many outcomes to enumerate: {math.prod(sizes)} > {max_outcomes}")
+        raise ModelError(f"too many outcomes to enumerate: {math.prod(sizes)} > {max_outcomes}")
 
     k = particles.shape[0]
     joint = np.zeros((k, 1))

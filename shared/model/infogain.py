@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.model.cores import kernel_threads
+from shared.model.errors import ModelError
 from shared.model.ig_kernels import EDGE_COUNT_MAX_BINS, eq3_terms, log_transposed, mixture_counts
 from shared.model.ig_kernels import mixture as _mixture
 from shared.model.seeds import derive_seed
@@ -58,17 +59,17 @@ def check_stochastic(name: str, a, ndim: int = 2) -> np.ndarray:
     """`a` as a float64 array of `ndim` dims, finite, >= 0, rows summing to 1 (ValueError)."""
     arr = np.asarray(a, dtype=np.float64)
     if arr.ndim != ndim:
-        raise ValueError(f"{name} must be {ndim}-D, got shape {arr.shape}")
+        raise ModelError(f"{name} must be {ndim}-D, got shape {arr.shape}")
     if arr.size == 0:
-        raise ValueError(f"{name} is empty (shape {arr.shape})")
+        raise ModelError(f"{name} is empty (shape {arr.shape})")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} contains NaN or infinite values")
+        raise ModelError(f"{name} contains NaN or infinite values")
     if np.any(arr < 0):
-        raise ValueError(f"{name} contains negative values")
+        raise ModelError(f"{name} contains negative values")
     sums = arr.sum(axis=-1)
     if np.any(np.abs(sums - 1.0) > _ROW_TOL):
         bad = int(np.argmax(np.abs(sums - 1.0)))
-        raise ValueError(f"{name} rows must sum to 1 (row {bad} sums to {sums.flat[bad]!r})")
+        raise ModelError(f"{name} rows must sum to 1 (row {bad} sums to {sums.flat[bad]!r})")
     # numba compiles the kernels once more for read-only arrays (those decoded from a message
     # are): a copy keeps every call on the kernels compiled ahead (``compile_ahead``)
     return arr if arr.flags.writeable and arr.flags.c_contiguous else np.array(arr, order="C")
@@ -76,14 +77,14 @@ def check_stochastic(name: str, a, ndim: int = 2) -> np.ndarray:
 
 def check_n_features(name: str, n) -> int:
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or int(n) < 1:
-        raise ValueError(f"{name} must be an int >= 1, got {n!r}")
+        raise ModelError(f"{name} must be an int >= 1, got {n!r}")
     return int(n)
 
 
 def _check_phi(name: str, phi, n_cat: int) -> np.ndarray:
     phi = check_stochastic(name, phi)
     if phi.shape[0] != n_cat:
-        raise ValueError(
+        raise ModelError(
             f"{name} has {phi.shape[0]} rows but particles have {n_cat} columns (C+1)")
     return phi
 
@@ -205,7 +206,7 @@ def modality_arrays(params, m: str) -> tuple[np.ndarray, int]:
     """(phi^m as float64 (C+1, V^m), N^m) of modality m; an unknown name is refused."""
     mods = tuple(params.modalities)
     if m not in mods:
-        raise ValueError(f"unknown modality {m!r}; model has {mods}")
+        raise ModelError(f"unknown modality {m!r}; model has {mods}")
     i = mods.index(m)
     return np.asarray(params.phi[i], dtype=np.float64), int(np.asarray(params.n_features)[i])
 
@@ -225,7 +226,7 @@ def information_gains(belief_or_particles, params, candidates: Iterable[str],
     particles = _particles_of(belief_or_particles, seed, max_particles)
     cands = list(candidates)
     if len(set(cands)) != len(cands):
-        raise ValueError(f"candidates contain duplicates: {cands}")
+        raise ModelError(f"candidates contain duplicates: {cands}")
     phis, ns = _arrays_for(particles, params, cands)
     if not cands:
         return {}
@@ -240,7 +241,7 @@ def set_information_gain(belief_or_particles, params, modalities: Iterable[str],
     particles = _particles_of(belief_or_particles, seed, max_particles)
     mods = list(modalities)
     if len(set(mods)) != len(mods):
-        raise ValueError(f"modalities contain duplicates: {mods}")
+        raise ModelError(f"modalities contain duplicates: {mods}")
     if not mods:
         return GainEstimate(0.0, 0.0)
     phis, ns = _arrays_for(particles, params, mods)
@@ -254,7 +255,7 @@ def remaining_divergence(belief, params, seed: int, observed: Iterable[str] | No
     obs = set(belief.observed if observed is None else observed)
     unknown = obs - set(params.modalities)
     if unknown:
-        raise ValueError(f"observed contains unknown modalities {sorted(unknown)}")
+        raise ModelError(f"observed contains unknown modalities {sorted(unknown)}")
     rest = [m for m in params.modalities if m not in obs]
     return set_information_gain(belief, params, rest, seed, max_particles)
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from shared.model.errors import ModelError
+
 
 def _comb2(x: np.ndarray) -> float:
     x = np.asarray(x, dtype=np.float64)
@@ -15,7 +17,7 @@ def adjusted_rand_index(labels_true, labels_pred) -> float:
     a = np.asarray(labels_true).ravel()
     b = np.asarray(labels_pred).ravel()
     if a.shape != b.shape or a.size == 0:
-        raise ValueError(f"labels: need two non-empty partitions of equal size, "
+        raise ModelError(f"labels: need two non-empty partitions of equal size, "
                          f"got {a.size} and {b.size}")
     _, ai = np.unique(a, return_inverse=True)
     _, bi = np.unique(b, return_inverse=True)
@@ -42,13 +44,13 @@ def kl_divergence(p, q, eps: float = KL_EPSILON) -> float:
     p = np.asarray(p, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
     if p.ndim != 1 or p.shape != q.shape or p.size == 0:
-        raise ValueError(f"p, q: need two 1-D distributions of equal length, "
+        raise ModelError(f"p, q: need two 1-D distributions of equal length, "
                          f"got shapes {p.shape} and {q.shape}")
     for name, a in (("p", p), ("q", q)):
         if not np.all(np.isfinite(a)) or np.any(a < 0) or abs(a.sum() - 1.0) > 1e-6:
-            raise ValueError(f"{name}: must be finite, non-negative and sum to 1")
+            raise ModelError(f"{name}: must be finite, non-negative and sum to 1")
     if not eps >= 0:
-        raise ValueError(f"eps: must be >= 0, got {eps}")
+        raise ModelError(f"eps: must be >= 0, got {eps}")
     p = (p + eps) / (1.0 + eps * p.size)
     q = (q + eps) / (1.0 + eps * q.size)
     mask = p > 0

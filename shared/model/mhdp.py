@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shared.model.errors import ModelError
 from shared.model.gibbs import Chain, run_chain
 from shared.model.params import PARAM_SPEC, ModelParams
 from shared.persist import ArraySpec, ModelFileError, load_arrays, save_arrays
@@ -48,16 +49,16 @@ def check_counts(name: str, value, width: int | None = None, ndim: int = 2) -> n
     """Validate a count array (finite, integer-valued, non-negative) and return it as int64."""
     arr = np.asarray(value)
     if arr.ndim != ndim or arr.dtype.kind not in "iuf" or 0 in arr.shape:
-        raise ValueError(f"{name}: expected a non-empty {ndim}-D numeric count array, "
+        raise ModelError(f"{name}: expected a non-empty {ndim}-D numeric count array, "
                          f"got shape {arr.shape} dtype {arr.dtype}")
     if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: contains NaN or infinite values")
+        raise ModelError(f"{name}: contains NaN or infinite values")
     if np.any(arr < 0):
-        raise ValueError(f"{name}: negative counts")
+        raise ModelError(f"{name}: negative counts")
     if arr.dtype.kind == "f" and not np.all(arr == np.round(arr)):
-        raise ValueError(f"{name}: non-integer counts")
+        raise ModelError(f"{name}: non-integer counts")
     if width is not None and arr.shape[-1] != width:
-        raise ValueError(f"{name}: {arr.shape[-1]} bins, the model has {width}")
+        raise ModelError(f"{name}: {arr.shape[-1]} bins, the model has {width}")
     return arr.astype(np.int64)
 
 
@@ -81,14 +82,14 @@ def _per_modality(name: str, value, modalities, default=None) -> np.ndarray:
     if isinstance(value, Mapping):
         unknown = set(value) - set(modalities)
         if unknown or set(modalities) - set(value):
-            raise ValueError(f"{name}: keys {sorted(value)} must be exactly {list(modalities)}")
+            raise ModelError(f"{name}: keys {sorted(value)} must be exactly {list(modalities)}")
         vals = [value[m] for m in modalities]
     else:
         vals = [value if value is not None else default] * len(modalities)
     try:
         arr = np.array(vals, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected numbers, got {value!r}") from None
+        raise ModelError(f"{name}: expected numbers, got {value!r}") from None
     return arr
 
 
@@ -124,34 +125,34 @@ class MHDP:
         for name in ("gamma", "lam"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not np.isfinite(v) or v <= 0:
-                raise ValueError(f"{name}: must be a positive number, got {v!r}")
+                raise ModelError(f"{name}: must be a positive number, got {v!r}")
         for name in ("gamma_prior", "lam_prior"):
             v = getattr(self, name)
             if len(v) != 2 or not all(np.isfinite(x) and x > 0 for x in v):
-                raise ValueError(f"{name}: expected (shape a > 0, rate b > 0), got {v!r}")
+                raise ModelError(f"{name}: expected (shape a > 0, rate b > 0), got {v!r}")
         for name, low in (("n_iter", 1), ("n_burnin", 0), ("n_chains", 1)):
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or v < low:
-                raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
+                raise ModelError(f"{name}: must be an integer >= {low}, got {v!r}")
         if self.n_burnin >= self.n_iter:
-            raise ValueError(f"n_burnin ({self.n_burnin}) must be < n_iter ({self.n_iter})")
+            raise ModelError(f"n_burnin ({self.n_burnin}) must be < n_iter ({self.n_iter})")
         if self.random_state is not None and (
                 not isinstance(self.random_state, int | np.integer) or self.random_state < 0):
-            raise ValueError(f"random_state: a non-negative int or None, got {self.random_state!r}")
+            raise ModelError(f"random_state: a non-negative int or None, got {self.random_state!r}")
         if not isinstance(X, Mapping) or not X:
-            raise ValueError("X: expected a non-empty mapping modality -> (objects, bins) counts")
+            raise ModelError("X: expected a non-empty mapping modality -> (objects, bins) counts")
         mods = tuple(str(m) for m in X)
         data = {m: check_counts(f"X[{m!r}]", X[m]) for m in mods}
         n_obj = {a.shape[0] for a in data.values()}
         if len(n_obj) != 1:
-            raise ValueError(f"X: modalities have different numbers of objects {sorted(n_obj)}")
+            raise ModelError(f"X: modalities have different numbers of objects {sorted(n_obj)}")
         totals = np.stack([data[m].sum(axis=1) for m in mods], axis=1)
         empty = np.flatnonzero(totals.sum(axis=1) == 0)
         if empty.size:
-            raise ValueError(f"X: object(s) {empty.tolist()} have no features in any modality")
+            raise ModelError(f"X: object(s) {empty.tolist()} have no features in any modality")
         alpha = _per_modality("alpha", self.alpha, mods)
         if not np.all(np.isfinite(alpha)) or np.any(alpha <= 0):
-            raise ValueError(f"alpha: must be positive, got {self.alpha!r}")
+            raise ModelError(f"alpha: must be positive, got {self.alpha!r}")
         return mods, data, totals, alpha
 
     def _weights(self, mods, totals) -> tuple[np.ndarray, np.ndarray]:
@@ -164,12 +165,12 @@ class MHDP:
             elif w == "raw":
                 return np.zeros(len(mods)), np.maximum(np.round(medians), 1).astype(np.int64)
             else:
-                raise ValueError(f"modality_weights: 'auto', 'raw', a number or a mapping, "
+                raise ModelError(f"modality_weights: 'auto', 'raw', a number or a mapping, "
                                  f"got {w!r}")
         else:
             weights = np.round(_per_modality("modality_weights", w, mods))
         if not np.all(np.isfinite(weights)) or np.any(weights < 1):
-            raise ValueError(f"modality_weights: totals must be >= 1, got {w!r}")
+            raise ModelError(f"modality_weights: totals must be >= 1, got {w!r}")
         return weights, weights.astype(np.int64)
 
     # ---- fitting ---------------------------------------------------------------------
@@ -262,7 +263,7 @@ class MHDP:
     # ---- persistence -----------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> Path:
         if not hasattr(self, "params_"):
-            raise ValueError("MHDP.save: the model is not fitted")
+            raise ModelError("MHDP.save: the model is not fitted")
         arrays = self.params_.arrays()
         arrays.update(category_counts=self.category_counts_, gamma_=np.array(self.gamma_),
                       log_likelihood=np.array(self.log_likelihood_),

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from shared.model.errors import ModelError
 from shared.persist import ArraySpec, ModelFileError, load_arrays, save_arrays
 
 KIND = "mhdp-params"
@@ -25,9 +26,9 @@ _TOL = 1e-6
 
 def _check_simplex(name: str, arr: np.ndarray, axis: int = -1) -> None:
     if not np.all(np.isfinite(arr)) or np.any(arr < 0):
-        raise ValueError(f"{name}: must be finite and non-negative")
+        raise ModelError(f"{name}: must be finite and non-negative")
     if not np.allclose(arr.sum(axis=axis), 1.0, atol=_TOL):
-        raise ValueError(f"{name}: must sum to 1 along its last axis")
+        raise ModelError(f"{name}: must sum to 1 along its last axis")
 
 
 def _hash(*arrays: np.ndarray, extra: str = "") -> str:
@@ -52,29 +53,29 @@ class ModelParams:
     def __post_init__(self) -> None:
         mods = tuple(str(m) for m in self.modalities)
         if not mods or len(set(mods)) != len(mods):
-            raise ValueError(f"modalities: need distinct names, got {mods}")
+            raise ModelError(f"modalities: need distinct names, got {mods}")
         phi = tuple(np.asarray(p, dtype=np.float64) for p in self.phi)
         beta = np.asarray(self.beta, dtype=np.float64)
         if beta.ndim != 1 or beta.size < 1:
-            raise ValueError("beta: expected a 1-D array of C+1 weights")
+            raise ModelError("beta: expected a 1-D array of C+1 weights")
         _check_simplex("beta", beta)
         if len(phi) != len(mods):
-            raise ValueError(f"phi: {len(phi)} arrays for {len(mods)} modalities")
+            raise ModelError(f"phi: {len(phi)} arrays for {len(mods)} modalities")
         for m, p in zip(mods, phi, strict=True):
             if p.ndim != 2 or p.shape[0] != beta.size or p.shape[1] < 1:
-                raise ValueError(f"phi[{m!r}]: shape {p.shape}, expected ({beta.size}, V)")
+                raise ModelError(f"phi[{m!r}]: shape {p.shape}, expected ({beta.size}, V)")
             _check_simplex(f"phi[{m!r}]", p)
         lam = float(self.lam)
         if not np.isfinite(lam) or lam <= 0:
-            raise ValueError(f"lam: must be positive, got {self.lam}")
+            raise ModelError(f"lam: must be positive, got {self.lam}")
         weights = np.asarray(self.weights, dtype=np.float64)
         n_features = np.asarray(self.n_features)
         if weights.shape != (len(mods),) or not np.all(np.isfinite(weights)) \
                 or np.any(weights < 0):
-            raise ValueError(f"weights: expected {len(mods)} non-negative values (0 = raw)")
+            raise ModelError(f"weights: expected {len(mods)} non-negative values (0 = raw)")
         if n_features.shape != (len(mods),) or n_features.dtype.kind not in "iu" \
                 or np.any(n_features < 1):
-            raise ValueError(f"n_features: expected {len(mods)} positive integers")
+            raise ModelError(f"n_features: expected {len(mods)} positive integers")
         n_features = n_features.astype(np.int64)
         for a in (*phi, beta, weights, n_features):
             a.setflags(write=False)
@@ -87,7 +88,7 @@ class ModelParams:
         computed = _hash(*phi, beta, weights, n_features, np.array([lam]),
                          extra="|".join(mods))
         if self.model_id and self.model_id != computed:
-            raise ValueError(f"model_id {self.model_id!r} does not match the arrays ({computed})")
+            raise ModelError(f"model_id {self.model_id!r} does not match the arrays ({computed})")
         object.__setattr__(self, "model_id", computed)
 
     @property
@@ -99,7 +100,7 @@ class ModelParams:
         try:
             return self.modalities.index(modality)
         except ValueError:
-            raise ValueError(
+            raise ModelError(
                 f"unknown modality {modality!r}; model has {list(self.modalities)}") from None
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -118,7 +119,7 @@ class ModelParams:
             phi_all = np.asarray(data["phi"])
             if sizes.shape != (len(mods),) or np.any(sizes < 1) \
                     or phi_all.ndim != 2 or int(sizes.sum()) != phi_all.shape[1]:
-                raise ValueError("vocab_sizes do not match phi and modalities")
+                raise ModelError("vocab_sizes do not match phi and modalities")
             phi = tuple(np.split(phi_all, np.cumsum(sizes)[:-1], axis=1))
             return cls(modalities=mods, phi=phi, beta=data["beta"], lam=float(data["lam"]),
                        weights=data["weights"], n_features=data["n_features"],
@@ -151,10 +152,10 @@ class Belief:
         post = np.asarray(self.posterior, dtype=np.float64)
         parts = np.asarray(self.particles, dtype=np.float64)
         if post.ndim != 1:
-            raise ValueError("posterior: expected a 1-D array")
+            raise ModelError("posterior: expected a 1-D array")
         _check_simplex("posterior", post)
         if parts.ndim != 2 or parts.shape[1] != post.size or parts.shape[0] < 1:
-            raise ValueError(f"particles: shape {parts.shape}, expected (K, {post.size})")
+            raise ModelError(f"particles: shape {parts.shape}, expected (K, {post.size})")
         _check_simplex("particles", parts)
         object.__setattr__(self, "posterior", post)
         object.__setattr__(self, "particles", parts)

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.limits import POLICIES
+from shared.model.errors import ModelError
 from shared.model.infogain import (
     GainEstimate,
     information_gains,
@@ -33,19 +35,17 @@ from shared.model.infogain import (
 from shared.model.seeds import derive_seed
 from shared.model.selection import LazyGreedy, cost_aware_plan, greedy_choice, should_stop
 
-POLICIES = ("greedy", "lazy_greedy", "random", "cost_aware")
-
 
 def _check_policy(policy, modalities: tuple[str, ...], initial: Sequence[str]):
     if isinstance(policy, str):
         if policy not in POLICIES:
-            raise ValueError(f"policy must be one of {POLICIES} or a sequence of modalities, "
+            raise ModelError(f"policy must be one of {POLICIES} or a sequence of modalities, "
                              f"got {policy!r}")
         return policy
     order = tuple(policy)
     bad = [m for m in order if m not in modalities or m in initial]
     if bad or len(set(order)) != len(order):
-        raise ValueError(f"policy: a fixed order needs distinct modalities of the model that "
+        raise ModelError(f"policy: a fixed order needs distinct modalities of the model that "
                          f"are not initial; offending {bad or order}")
     return order
 
@@ -93,26 +93,26 @@ class EpisodePlanner:
         initial = tuple(initial)
         unknown = [m for m in initial if m not in mods]
         if unknown or len(set(initial)) != len(initial):
-            raise ValueError(f"initial: distinct modalities of the model needed, offending "
+            raise ModelError(f"initial: distinct modalities of the model needed, offending "
                              f"{unknown or initial}")
         policy = _check_policy(policy, mods, initial)
         if budget is not None and (not isinstance(budget, int) or budget < 0):
-            raise ValueError(f"budget must be an int >= 0, got {budget!r}")
+            raise ModelError(f"budget must be an int >= 0, got {budget!r}")
         if (policy == "cost_aware" or time_budget is not None) and durations is None:
-            raise ValueError("durations are required for policy 'cost_aware' and for time_budget")
+            raise ModelError("durations are required for policy 'cost_aware' and for time_budget")
         if time_budget is not None and not (math.isfinite(time_budget) and time_budget >= 0):
-            raise ValueError(f"time_budget must be a finite number >= 0, got {time_budget}")
+            raise ModelError(f"time_budget must be a finite number >= 0, got {time_budget}")
         if durations is not None:
             for m in mods:
                 d = durations.get(m)
                 if m not in initial and (d is None or not math.isfinite(d) or d <= 0):
-                    raise ValueError(f"durations[{m!r}] must be a positive number of seconds")
+                    raise ModelError(f"durations[{m!r}] must be a positive number of seconds")
         self.params, self.modalities, self.initial = params, mods, initial
         self.policy, self.seed, self.budget = policy, int(seed), budget
         self.stop_threshold, self.durations, self.time_budget = stop_threshold, durations, \
             time_budget
         if isinstance(steps_done, bool) or not isinstance(steps_done, int) or steps_done < 0:
-            raise ValueError(f"steps_done must be an int >= 0, got {steps_done!r}")
+            raise ModelError(f"steps_done must be an int >= 0, got {steps_done!r}")
         self.observed: list[str] = list(initial)
         self.n_steps = steps_done  # decisions taken before; seeds derive from the step
         self.elapsed = 0.0
@@ -180,7 +180,7 @@ class EpisodePlanner:
     def record(self, modality: str) -> None:
         """Modality `modality` was observed at step ``self.step``."""
         if modality not in self.modalities or modality in self.observed:
-            raise ValueError(f"record: {modality!r} is not an unobserved modality of the model")
+            raise ModelError(f"record: {modality!r} is not an unobserved modality of the model")
         self.observed.append(modality)
         self.n_steps += 1
         if self.durations is not None:

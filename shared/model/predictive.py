@@ -16,6 +16,7 @@ from collections.abc import Mapping
 import numpy as np
 from scipy.special import logsumexp
 
+from shared.model.errors import ModelError
 from shared.model.infogain import check_stochastic, modality_arrays
 
 
@@ -27,7 +28,7 @@ def _mixtures(particles: np.ndarray, phi: np.ndarray) -> np.ndarray:
 
 def _check_total(name: str, n) -> int:
     if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
-        raise ValueError(f"{name}: a bag total is an int >= 1, got {n!r}")
+        raise ModelError(f"{name}: a bag total is an int >= 1, got {n!r}")
     return int(n)
 
 
@@ -63,9 +64,9 @@ def predictive_pvalue(belief, params, m: str, bag: np.ndarray, n_draws: int = 10
     phi, _ = modality_arrays(params, m)
     bag = np.asarray(bag)
     if bag.shape != (phi.shape[1],):
-        raise ValueError(f"bag: shape {bag.shape}, expected ({phi.shape[1]},) for {m!r}")
+        raise ModelError(f"bag: shape {bag.shape}, expected ({phi.shape[1]},) for {m!r}")
     if isinstance(n_draws, bool) or not isinstance(n_draws, int) or n_draws < 1:
-        raise ValueError(f"n_draws: an int >= 1, got {n_draws!r}")
+        raise ModelError(f"n_draws: an int >= 1, got {n_draws!r}")
     n = _check_total("bag total", int(bag.sum()))
     rng = np.random.default_rng(seed)
     mix = _mixtures(parts, phi)

@@ -23,6 +23,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from shared.model.errors import ModelError
 from shared.model.fastrng import new_state, step, uniform
 from shared.model.jit import njit
 from shared.model.params import Belief, ModelParams
@@ -230,7 +231,7 @@ def observation_counts(params: ModelParams, observation: Mapping[str, np.ndarray
     from shared.model.mhdp import check_counts, rescale_counts
 
     if not isinstance(observation, Mapping):
-        raise ValueError("observation: expected a mapping modality -> (V,) counts")
+        raise ModelError("observation: expected a mapping modality -> (V,) counts")
     for m in observation:
         params.index(m)  # raises on an unknown modality
     out = {}
@@ -265,7 +266,7 @@ def recognize(params: ModelParams, observation: Mapping[str, np.ndarray], n_samp
     for name, v, low in (("n_samples", n_samples, 1), ("n_burnin", n_burnin, 0),
                          ("thin", thin, 1), ("seed", seed, 0), ("n_chains", n_chains, 1)):
         if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < low:
-            raise ValueError(f"{name}: must be an integer >= {low}, got {v!r}")
+            raise ModelError(f"{name}: must be an integer >= {low}, got {v!r}")
     bags, observed = observation_counts(params, observation)
     if not observed:
         particles = np.tile(params.beta, (n_samples, 1))

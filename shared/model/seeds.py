@@ -12,6 +12,8 @@ import hashlib
 
 import numpy as np
 
+from shared.model.errors import ModelError
+
 _INT_TAG = 1
 _STR_TAG = 2
 
@@ -28,7 +30,7 @@ def derive_seed(base: int, *labels: int | str) -> int:
     (``1`` and ``"1"`` give different seeds). The result fits an int64 and a JSON number.
     """
     if isinstance(base, bool) or not isinstance(base, (int, np.integer)):
-        raise ValueError(f"base must be an int, got {type(base).__name__}")
+        raise ModelError(f"base must be an int, got {type(base).__name__}")
     entropy = [_zigzag(int(base))]
     for i, label in enumerate(labels):
         if isinstance(label, str):
@@ -37,6 +39,6 @@ def derive_seed(base: int, *labels: int | str) -> int:
         elif isinstance(label, (int, np.integer)) and not isinstance(label, bool):
             entropy += [_INT_TAG, _zigzag(int(label))]
         else:
-            raise ValueError(f"labels[{i}] must be an int or a str, got {type(label).__name__}")
+            raise ModelError(f"labels[{i}] must be an int or a str, got {type(label).__name__}")
     state = np.random.SeedSequence(entropy).generate_state(1, dtype=np.uint64)[0]
     return int(state >> np.uint64(1))

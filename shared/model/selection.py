@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.model.errors import ModelError
 from shared.model.infogain import GainEstimate
 
 SetFunction = Callable[[tuple[str, ...]], float]
@@ -31,7 +32,7 @@ def _value(g: GainEstimate | float) -> float:
 def greedy_choice(gains: Mapping[str, GainEstimate | float]) -> str:
     """argmax_m IG_m (Algorithm 1, one step); the first of equal gains wins."""
     if not gains:
-        raise ValueError("gains is empty: no candidate action")
+        raise ModelError("gains is empty: no candidate action")
     names = list(gains)
     return max(names, key=lambda m: (_value(gains[m]), -names.index(m)))
 
@@ -63,7 +64,7 @@ class LazyGreedy:
              evaluate: Callable[[str], GainEstimate]) -> LazyChoice:
         cands = list(candidates)
         if not cands:
-            raise ValueError("candidates is empty: no candidate action")
+            raise ModelError("candidates is empty: no candidate action")
         fresh: dict[str, GainEstimate] = {}
 
         def key(m: str):
@@ -148,9 +149,9 @@ def order_baselines(modalities: Sequence[str],
     """
     mods = tuple(modalities)
     if not mods:
-        raise ValueError("modalities is empty")
+        raise ModelError("modalities is empty")
     if max_orders < 1:
-        raise ValueError(f"max_orders must be >= 1, got {max_orders}")
+        raise ModelError(f"max_orders must be >= 1, got {max_orders}")
     exhaustive = math.factorial(len(mods)) <= max_orders
     if exhaustive:
         orders = list(itertools.permutations(mods))
@@ -159,7 +160,7 @@ def order_baselines(modalities: Sequence[str],
         orders = [tuple(mods[i] for i in rng.permutation(len(mods))) for _ in range(max_orders)]
     kls = np.array([np.asarray(kl_of_order(o), dtype=np.float64) for o in orders])
     if kls.shape != (len(orders), len(mods)) or not np.all(np.isfinite(kls)):
-        raise ValueError(f"kl_of_order must return {len(mods)} finite values per order")
+        raise ModelError(f"kl_of_order must return {len(mods)} finite values per order")
     area = kls.sum(axis=1)
     return OrderBaselines(kls.min(axis=0), kls.max(axis=0), kls.mean(axis=0),
                           orders[int(np.argmin(area))], orders[int(np.argmax(area))],
@@ -189,11 +190,11 @@ def cost_aware_plan(f: SetFunction, candidates: Sequence[str],
     """
     cands = list(candidates)
     if not math.isfinite(budget) or budget < 0:
-        raise ValueError(f"budget must be a finite number >= 0, got {budget}")
+        raise ModelError(f"budget must be a finite number >= 0, got {budget}")
     for m in cands:
         d = durations.get(m)
         if d is None or not math.isfinite(d) or d <= 0:
-            raise ValueError(f"durations[{m!r}] must be a positive number of seconds, got {d}")
+            raise ModelError(f"durations[{m!r}] must be a positive number of seconds, got {d}")
     affordable = [m for m in cands if durations[m] <= budget]
     if not affordable:
         return CostAwarePlan((), 0.0, 0.0, "ratio", 0)
@@ -232,5 +233,5 @@ def should_stop(remaining: GainEstimate | float, threshold: float) -> bool:
     """Stopping rule: the expected remaining divergence to the final recognition state,
     I(z; X^{rest} | X^O), is below `threshold` (nats): further actions are not worth it."""
     if not math.isfinite(threshold) or threshold < 0:
-        raise ValueError(f"threshold must be a finite number >= 0, got {threshold}")
+        raise ModelError(f"threshold must be a finite number >= 0, got {threshold}")
     return _value(remaining) < threshold

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
+from shared.model.errors import ModelError
 from shared.model.mhdp import MHDP, check_counts
 from shared.model.recognition import recognize
 from shared.model.seeds import derive_seed
@@ -43,7 +44,7 @@ SELECTION_MHDP = {"n_iter": 100, "n_burnin": 50, "n_chains": 2}
 CRITERION = "held-out cross-modal predictive log-likelihood per feature (labels unused)"
 
 
-class WeightSelectionError(ValueError):
+class WeightSelectionError(ModelError):
     """Unusable input for the modality-weight selection."""
 
 

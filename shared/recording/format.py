@@ -36,6 +36,7 @@ import numpy as np
 from shared.contract import keys
 from shared.contract import messages as m
 from shared.contract.limits import check_structure
+from shared.errors import SaguriError
 
 PROFILE = "saguri"
 MESSAGE_ENCODING = "msgpack"
@@ -47,7 +48,7 @@ META_MODEL = "saguri.model"
 MODEL_MEDIA_TYPE = "application/msgpack"
 
 
-class RunFileError(ValueError):
+class RunFileError(SaguriError, ValueError):
     """A file is not a readable Saguri run: not MCAP, another tool's MCAP, or corrupt."""
 
 
@@ -146,7 +147,7 @@ def run_id(given: str = "") -> str:
     if not rid:
         rid = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ").lower() + f"_p{os.getpid()}"
     if not _RUN_ID.match(rid):
-        raise ValueError(f"run id {rid!r}: use letters, digits, '_', '-' and '.'")
+        raise RunFileError(f"run id {rid!r}: use letters, digits, '_', '-' and '.'")
     return rid
 
 

@@ -5,16 +5,18 @@ from __future__ import annotations
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from mcap.writer import CompressionType, Writer
 
 from shared.contract import keys
 from shared.recording import format as f
+from shared.recording.format import RunFileError
 from shared.recording.reader import RunFile
 
+Compression = Literal["zstd", "lz4", "none"]
 COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-               "none": CompressionType.NONE}
+               "none": CompressionType.NONE}  # keys: the values of Compression
 
 
 class _DurableFile:
@@ -99,10 +101,10 @@ class RunWriter:
                  chunk_bytes: int = 64 * 1024, compression: str = "zstd",
                  rotate_bytes: int = 0, flush_s: float = 0.2):
         if compression not in COMPRESSION:
-            raise ValueError(f"compression must be one of {', '.join(COMPRESSION)}, "
-                             f"got {compression!r}")
+            raise RunFileError(f"compression must be one of {', '.join(COMPRESSION)}, "
+                               f"got {compression!r}")
         if chunk_bytes < 1024 or rotate_bytes < 0 or flush_s <= 0:
-            raise ValueError("chunk_bytes must be >= 1024, rotate_bytes >= 0, flush_s > 0")
+            raise RunFileError("chunk_bytes must be >= 1024, rotate_bytes >= 0, flush_s > 0")
         self.path = Path(path)
         self.meta = dict(meta or {})
         self.chunk_bytes, self.compression = chunk_bytes, compression

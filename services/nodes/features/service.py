@@ -34,6 +34,10 @@ class FeatureService(Service):
     name = "features"
     config_class = AgentConfig
 
+    @classmethod
+    def check_config(cls, cfg: AgentConfig) -> None:
+        cfg.model.check(need_params=False)  # counts-only worlds need no codebooks
+
     def setup(self) -> None:
         path = self.cfg.model.codebooks_path()
         self.codebooks = Codebooks.load(path) if path is not None else Codebooks()

@@ -21,7 +21,6 @@ from shared.model.warmup import warm_up
 
 log = logging.getLogger("saguri.inference")
 KEEP_EPISODES = 4  # recent episodes whose late features are still recognised
-MAX_SAMPLES = 100_000
 
 
 class InferenceService(Service):
@@ -29,6 +28,10 @@ class InferenceService(Service):
 
     name = "inference"
     config_class = AgentConfig
+
+    @classmethod
+    def check_config(cls, cfg: AgentConfig) -> None:
+        cfg.model.check()
 
     def setup(self) -> None:
         path = self.cfg.model.params_path()
@@ -100,9 +103,7 @@ class InferenceService(Service):
                                     "unavailable")
             belief = live[-1].belief
         else:
-            n = q.n_samples or self.cfg.inference.n_samples
-            if n > MAX_SAMPLES:
-                raise ContractError("n_samples", f"{n} exceeds {MAX_SAMPLES}", "too_large")
+            n = q.n_samples or self.cfg.inference.n_samples  # within shared.limits.N_SAMPLES
             belief = recognize_step(self.params, q.observation, q.seed, q.header.step, n,
                                     recognize_kwargs=self.kwargs)
         return m.PosteriorReply(header=self.header(), belief=belief_state(belief),

@@ -12,32 +12,24 @@ live decision (for the same policy and sample count).
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 
 from shared.contract import ContractError
 from shared.contract import messages as m
 from shared.contract.convert import to_belief
+from shared.limits import POLICIES
 from shared.model.agent import AgentDecision, EpisodeAgent, PlannerSettings
 from shared.model.infogain import GainEstimate
-from shared.model.planner import POLICIES
-
-MAX_SAMPLES = 20_000  # IG costs O(K^2 V): bound what a query may ask for
-MAX_PARTICLES = 20_000
 
 
-def _finite(x: float) -> float:
-    if not math.isfinite(x):
-        raise ContractError("n_samples", "a standard error needs at least 2 posterior samples")
-    return float(x)
-
-
+# The standard errors below are finite: the contract and the configuration admit beliefs and
+# sample counts of at least two samples only (shared.limits.N_SAMPLES).
 def gain(g: GainEstimate | None) -> m.Gain:
-    return m.Gain(0.0, 0.0) if g is None else m.Gain(float(g.value), _finite(g.stderr))
+    return m.Gain(0.0, 0.0) if g is None else m.Gain(float(g.value), float(g.stderr))
 
 
 def gains_by_action(d: AgentDecision) -> dict[str, m.Gain]:
-    return {a: m.Gain(float(g.value), _finite(g.stderr)) for a, g in d.action_gains.items()}
+    return {a: m.Gain(float(g.value), float(g.stderr)) for a, g in d.action_gains.items()}
 
 
 class LiveEpisode:
@@ -66,17 +58,10 @@ def answer(params, q: m.PlanQuery, settings: PlannerSettings, action_modality: d
         raise ContractError("policy", f"unknown policy {q.policy!r} (known: "
                             f"{', '.join(POLICIES)})", "unknown_name")
     step = max(1, q.header.step)
-    n = q.n_samples or settings.n_samples
-    if n > MAX_SAMPLES:
-        raise ContractError("n_samples", f"{n} exceeds {MAX_SAMPLES}", "too_large")
-    if n < 2:
-        raise ContractError("n_samples", "must be >= 2 (a standard error needs 2 samples)")
+    n = q.n_samples or settings.n_samples  # both within shared.limits.N_SAMPLES
     if q.observation is not None:
         observed = [mod for mod in params.modalities if mod in q.observation]
     else:
-        if q.belief.particles.shape[0] > MAX_PARTICLES:
-            raise ContractError("belief.particles", f"{q.belief.particles.shape[0]} particles "
-                                f"exceed {MAX_PARTICLES}", "too_large")
         observed = [mod for mod in params.modalities if mod in q.belief.observed]
     excluded = []
     if q.candidates is not None:

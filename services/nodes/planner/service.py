@@ -10,18 +10,16 @@ import logging
 import time
 
 from services.nodes.planner.logic import LiveEpisode, answer, gain, gains_by_action
-from shared.agentconfig import AgentConfig
+from shared.agentconfig import AgentConfig, planner_limits
 from shared.bus.base import QueryError
 from shared.bus.early import EarlyMessages
 from shared.bus.service import Service
-from shared.config import ConfigError
 from shared.contract import ContractError, Known, keys
 from shared.contract import messages as m
 from shared.contract.actions import action_map
 from shared.contract.convert import model_params, to_belief
 from shared.model.agent import PlannerSettings
 from shared.model.params import ModelParams
-from shared.model.planner import POLICIES
 from shared.model.warmup import warm_up
 
 log = logging.getLogger("saguri.planner")
@@ -33,11 +31,13 @@ class PlannerService(Service):
     name = "planner"
     config_class = AgentConfig
 
+    @classmethod
+    def check_config(cls, cfg: AgentConfig) -> None:
+        planner_limits(cfg.planner)
+        cfg.model.check(need_params=cfg.planner.model_from_file(cfg.model))
+
     def setup(self) -> None:
         pc = self.cfg.planner
-        if pc.policy not in POLICIES:
-            raise ConfigError(f"planner.policy: expected one of {', '.join(POLICIES)}, "
-                              f"got {pc.policy!r}")
         self.params, given = self._load_model()
         self.model_id = self.params.model_id
         self.settings = PlannerSettings.from_config(self.cfg)
@@ -53,11 +53,7 @@ class PlannerService(Service):
         log.info("model %s, policy %s", self.model_id, pc.policy)
 
     def _load_model(self):
-        src = self.cfg.planner.model_source
-        has_file = bool(self.cfg.model.dir or self.cfg.model.params)
-        if src not in ("auto", "file", "query"):
-            raise ConfigError(f"planner.model_source: auto, file or query, got {src!r}")
-        if src == "file" or (src == "auto" and has_file):
+        if self.cfg.planner.model_from_file(self.cfg.model):
             return ModelParams.load(self.cfg.model.params_path()), None
         deadline = time.monotonic() + self.cfg.planner.model_timeout_s
         while True:

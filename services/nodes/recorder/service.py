@@ -18,6 +18,7 @@ import socket
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated
 
 from services.nodes.recorder.throttle import StatusThrottle
 from shared.agentconfig import AgentConfig
@@ -26,9 +27,10 @@ from shared.bus.service import Service, versions
 from shared.config import ConfigError, as_dict
 from shared.contract import ContractError, decode, encode, keys
 from shared.contract import messages as m
+from shared.limits import COUNT, POSITIVE_SECONDS, QUEUE_SIZE, SECONDS, Limit
 from shared.recording import RunFileError, RunWriter
 from shared.recording.format import run_id
-from shared.recording.writer import COMPRESSION, existing_run_id
+from shared.recording.writer import Compression, existing_run_id
 
 log = logging.getLogger("saguri.recorder")
 
@@ -39,13 +41,15 @@ class RecorderSection:
     dir: str = "runs"
     run_id: str = ""  # "" -> $SAGURI_RUN_ID, else UTC time and pid (20250101t120000z_p42)
     keys: list[str] = field(default_factory=lambda: [keys.ALL])  # what to record
-    chunk_kb: int = 64  # chunk size: a killed recorder loses at most the open chunk
-    flush_s: float = 0.2  # ... and an open chunk is closed after this long
-    rotate_mb: int = 1024  # continue in <stem>.1.mcap past this size (0: never)
-    compression: str = "zstd"  # zstd | lz4 | none
-    queue_size: int = 65536  # messages buffered between zenoh and the writer
+    # chunk size: a killed recorder loses at most the open chunk
+    chunk_kb: Annotated[int, Limit(1, None)] = 64
+    flush_s: Annotated[float, POSITIVE_SECONDS] = 0.2  # ... closed after this long
+    rotate_mb: Annotated[int, COUNT] = 1024  # continue in <stem>.1.mcap past this (0: never)
+    compression: Compression = "zstd"
+    queue_size: Annotated[int, QUEUE_SIZE] = 65536  # messages between zenoh and the writer
     fetch_models: bool = True  # attach each model seen (asked of inference)
-    status_period_s: float = 10.0  # heartbeats kept per service instance (0: all), see throttle
+    # heartbeats kept per service instance (0: all), see throttle
+    status_period_s: Annotated[float, SECONDS] = 10.0
 
 
 @dataclass
@@ -88,16 +92,7 @@ class Recorder(Service):
 
     def __init__(self, cfg: RecorderConfig, bus=None, config_file: str = "",
                  sets: list[str] = ()):
-        rc = cfg.recorder
-        if rc.compression not in COMPRESSION:
-            raise ConfigError(f"recorder.compression: expected one of "
-                              f"{', '.join(COMPRESSION)}, got {rc.compression!r}")
-        if rc.chunk_kb < 1 or rc.flush_s <= 0 or rc.rotate_mb < 0 or rc.queue_size < 1:
-            raise ConfigError("recorder: chunk_kb >= 1, flush_s > 0, rotate_mb >= 0 and "
-                              "queue_size >= 1 needed")
-        if rc.status_period_s < 0:
-            raise ConfigError(f"recorder.status_period_s: must be >= 0 (0 keeps every "
-                              f"heartbeat), got {rc.status_period_s}")
+        rc = cfg.recorder  # its values are checked when the configuration loads
         super().__init__(cfg, bus, inbox_size=rc.queue_size)
         try:
             self.run_id = run_id(rc.run_id)

@@ -19,9 +19,10 @@ import numpy as np
 
 from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
+from shared.config import ConfigError
 from shared.contract import keys
 from shared.contract import messages as m
-from sim.worlds import action_seed, episode_seed, make_world
+from sim.worlds import action_seed, check_world, episode_seed, make_world
 
 log = logging.getLogger("saguri.simdriver")
 
@@ -46,18 +47,22 @@ class SimDriver(Service):
     config_class = AgentConfig
     tick_s = 0.05
 
+    @classmethod
+    def check_config(cls, cfg: AgentConfig) -> None:
+        check_world(cfg.world)
+
     def setup(self) -> None:
         self.labelled = make_world(self.cfg.world)
         self.world = self.labelled.world
         ep = self.cfg.episode
         bad = [a for a in ep.initial if a not in self.world.action_modality]
         if bad:
-            raise ValueError(f"episode.initial: unknown action(s) {bad} for world "
+            raise ConfigError(f"episode.initial: unknown action(s) {bad} for world "
                              f"{self.world.name} (known: {', '.join(self.world.actions)})")
         ids = self.labelled.object_ids()
         unknown = [o for o in ep.objects if o not in ids]
         if unknown:
-            raise ValueError(f"episode.objects: unknown object(s) {unknown}")
+            raise ConfigError(f"episode.objects: unknown object(s) {unknown}")
         self.objects = list(ep.objects) or ids
         self.index = 0  # episodes started so far
         self.current: CurrentEpisode | None = None

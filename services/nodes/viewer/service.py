@@ -10,6 +10,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Literal, get_args
 
 import rerun as rr
 
@@ -17,18 +18,20 @@ from services.nodes.viewer.blueprint import blueprint
 from services.nodes.viewer.views import LoopLogger
 from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
-from shared.config import ConfigError
+from shared.config import ConfigError, refuse_plain_listener
 from shared.contract import codec, keys
+from shared.limits import SECONDS
 from shared.recording.format import run_id
 
 log = logging.getLogger("saguri.viewer")
-OUTPUTS = ("save", "spawn", "connect", "serve")
+Output = Literal["save", "spawn", "connect", "serve"]
+OUTPUTS: tuple[str, ...] = get_args(Output)
 APP_ID = "saguri"
 
 
 @dataclass
 class ViewerSection:
-    outputs: list[str] = field(default_factory=lambda: ["save"])  # save|spawn|connect|serve
+    outputs: list[Output] = field(default_factory=lambda: ["save"])
     path: str = ""  # .rrd of "save"; "" -> <dir>/<run_id>.rrd
     dir: str = "runs"
     run_id: str = ""  # rerun recording id; "" -> $SAGURI_RUN_ID, else UTC time and pid
@@ -37,7 +40,8 @@ class ViewerSection:
     port: int = 9876  # "serve" and "spawn" port
     memory_limit: str = "25%"  # the spawned viewer drops its oldest data beyond this
     server_memory_limit: str = "256MiB"  # the gRPC server's buffer for late viewers
-    image_period_s: float = 0.5  # at most one image per camera entity per this period
+    # at most one image per camera entity per this period
+    image_period_s: Annotated[float, SECONDS] = 0.5
 
 
 @dataclass
@@ -71,6 +75,13 @@ def open_recording(vc: ViewerSection, run_id: str) -> tuple[rr.RecordingStream, 
     return rec, path
 
 
+def _run_id(vc: ViewerSection) -> str:
+    try:
+        return run_id(vc.run_id)
+    except ValueError as e:
+        raise ConfigError(f"viewer.run_id: {e}") from None
+
+
 def close_recording(rec: rr.RecordingStream) -> None:
     rec.flush(timeout_sec=10.0)
     rec.disconnect()
@@ -82,14 +93,18 @@ class ViewerService(Service):
     name = "viewer"
     config_class = ViewerConfig
 
+    @classmethod
+    def check_config(cls, cfg: ViewerConfig) -> None:
+        vc = cfg.viewer
+        if not vc.outputs:
+            raise ConfigError(f"viewer.outputs: expected some of {', '.join(OUTPUTS)}, got []")
+        if "serve" in vc.outputs:
+            refuse_plain_listener(cfg.bus, "viewer.bind", "the viewer's gRPC server", vc.bind)
+        _run_id(vc)
+
     def setup(self) -> None:
         vc = self.cfg.viewer
-        if vc.image_period_s < 0:
-            raise ConfigError("viewer.image_period_s must be >= 0")
-        try:
-            rid = run_id(vc.run_id)
-        except ValueError as e:
-            raise ConfigError(f"viewer.run_id: {e}") from None
+        rid = _run_id(vc)
         self.rec, self.path = open_recording(vc, rid)
         self.logger = LoopLogger(self.rec, vc.image_period_s)
         self.subscribe(keys.robot_all(self.robot), codec.ANY_MESSAGE, self.on_message)
