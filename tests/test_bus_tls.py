@@ -168,5 +168,12 @@ def test_unknown_certificates_cannot_connect(certs, stranger, secure_router):
                           f"{json.dumps(str(certs / 'ca.pem'))}"])
     for cfg in (bad, none):
         cfg.cfg.append("connect/timeout_ms:1000")
-        with pytest.raises(QueryError, match="cannot open"):
+        with pytest.raises(QueryError) as err:
             ZenohBus.open(cfg).close()
+        # Zenoh reports a refused TLS session like an absent router ("Timeout!"): the
+        # message must say which it is.
+        assert f"no router answered at {tls} over TLS: it accepts connections, so the TLS " \
+            "session was refused; check the certificate/CA" in str(err.value)
+    absent = f"tls/127.0.0.1:{free_port()}"
+    with pytest.raises(QueryError, match=f"no router reachable at {absent}: nothing accepts"):
+        ZenohBus.open(BusConfig(robot=ROBOT, connect=[absent], cfg=_tls(certs, "planner"))).close()

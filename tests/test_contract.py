@@ -217,8 +217,8 @@ def test_model_params_and_belief_travel_through_the_contract():
     assert back.model_id == p.model_id and back.modalities == p.modalities
     assert all(np.array_equal(a, b) for a, b in zip(back.phi, p.phi, strict=True))
     assert reply.action_modality == {"look": "v"}
-    b = params_mod.Belief(posterior=np.array([0.7, 0.3]), particles=np.array([[0.6, 0.4]]),
-                          observed=("v",))
+    b = params_mod.Belief(posterior=np.array([0.7, 0.3]),
+                          particles=np.array([[0.6, 0.4], [0.8, 0.2]]), observed=("v",))
     state = decode(encode(m.BeliefMsg(header=m.header("r1", "x"), model_id=p.model_id,
                                       belief=belief_state(b))), m.BeliefMsg).belief
     assert to_belief(state).observed == ("v",)

@@ -87,8 +87,11 @@ def test_planner_in_another_namespace_serves_full_episodes(tmp_path, model_dir, 
 
         sets = agent_sets(model_dir, exp1_dir, OBJECTS, seed=3)
         sets.append('episode.wait_for=["features","inference","planner","observer"]')
+        # Plain TCP between hosts: the deploy spec must say so (tests only; a real robot
+        # uses the TLS endpoint of deploy/robot.toml).
         robot_spec = write_spec(tmp_path / "robot.toml", endpoint, sets, ROBOT,
-                                ("router", "features", "inference", "simdriver"))
+                                ("router", "features", "inference", "simdriver"),
+                                args={"router": ["--set", "bus.insecure_listen=true"]})
         plan_sets = [s for s in sets if not s.startswith("model.")]
         plan_sets.append('planner.model_source="query"')
         plan_spec = write_spec(tmp_path / "planner.toml", endpoint, plan_sets, ROBOT,

@@ -164,3 +164,33 @@ def test_inference_rejects_an_unknown_initial_action_and_keeps_its_episode(model
     # Refused as bad input naming the field (no traceback), not counted as a service bug.
     assert s.counters["rejected.unknown_name"] == 1 and s.counters["handler_errors"] == 0
     assert list(s.episodes) == [1] and s.episodes[1].initial == ("v",)
+
+
+def test_planner_refuses_a_one_sample_belief_and_decides_on_two(model_dir, exp1_dir):
+    """A belief of one sample has no standard error: the contract refuses it before the
+    planner's handler runs (counted, never raised); two samples give a decision."""
+    import msgspec
+
+    from services.nodes.planner.service import PlannerService
+
+    bus = MemoryBus()
+    s = _service(PlannerService, agent_sets(model_dir, exp1_dir), bus)
+    ev = m.EpisodeEvent(header=m.header(ROBOT, "test/t", 1, 0), event="start", object_id="o",
+                        seed=9, world="w", initial=["look"])
+    bus.publish(keys.episode(ROBOT), encode(ev))
+    width = s.params.n_categories + 1
+    two = m.BeliefMsg(header=m.header(ROBOT, "test/t", 1, 0), model_id=s.model_id,
+                      belief=m.BeliefState(observed=["v"], posterior=np.full(width, 1 / width),
+                                           particles=np.full((2, width), 1 / width)))
+    one = msgspec.msgpack.decode(encode(two))
+    particles = one["belief"]["particles"]
+    particles["shape"], particles["data"] = [1, width], particles["data"][:width * 8]
+    bus.publish(keys.belief(ROBOT), msgspec.msgpack.encode(one))
+    _drain(s)
+    assert s.counters["rejected"] == 1 and s.counters["handler_errors"] == 0
+    assert not _sent(bus, "decision", m.Decision)
+    bus.publish(keys.belief(ROBOT), encode(two))
+    _drain(s)
+    (d,) = _sent(bus, "decision", m.Decision)
+    assert d.header.episode == 1 and d.action in {"grasp", "hit", "shake"}
+    assert all(g.stderr >= 0 for g in d.gains.values()) and s.counters["handler_errors"] == 0

@@ -125,7 +125,9 @@ class Launcher:
             try:
                 self.bus = ZenohBus.open(self.bus_cfg)
             except QueryError as e:
-                if time.monotonic() > deadline or (r.popen and r.popen.poll() is not None):
+                if r.popen and r.popen.poll() is not None:
+                    raise self._exited(r) from None
+                if time.monotonic() > deadline:
                     raise LaunchError(f"launcher: {e}") from None
                 time.sleep(0.1)
         # One watch per expected token (not alive/**): an ACL may grant only these keys.
@@ -143,14 +145,18 @@ class Launcher:
             if r.ready or stop.is_set():
                 return
             if r.popen.poll() is not None:
-                r.reader.join(2)  # its last words
-                said = r.last_line.removeprefix("saguri: error: ")
-                raise LaunchError(f"{r.spec.name} exited with code {r.popen.returncode} "
-                                  "before it was ready" + (f" ({said})" if said else ""))
+                raise self._exited(r)
             if time.monotonic() > deadline:
                 raise LaunchError(f"{r.spec.name} not ready (no token {self.token(r.spec)}) "
                                   f"after {self.spec.ready_timeout_s:g} s")
             time.sleep(0.02)
+
+    @staticmethod
+    def _exited(r: Running) -> LaunchError:
+        r.reader.join(2)  # its last words
+        said = r.last_line.removeprefix("saguri: error: ")
+        return LaunchError(f"{r.spec.name} exited with code {r.popen.returncode} before it was "
+                           "ready" + (f" ({said})" if said else ""))
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self, stop: threading.Event | None = None) -> None:
