@@ -129,10 +129,10 @@ def test_query_errors_are_clear(stack):
     assert out.returncode != 0 and "--bag" in out.stderr
     out = saguri("query", "model", "--connect", stack["endpoint"], "--robot", "nobody",
                  "--timeout", "3")
-    assert out.returncode == 1 and "nobody" in out.stderr
+    assert out.returncode == 2 and "nobody" in out.stderr
     bad = ",".join(["1"] * 7)
     out = saguri("query", "posterior", "--connect", stack["endpoint"], "--bag", f"v={bad}")
-    assert out.returncode == 1 and "observation.v" in out.stderr and "25" in out.stderr
+    assert out.returncode == 2 and "observation.v" in out.stderr and "25" in out.stderr
 
 
 def test_info_summarises_the_recorded_run(stack):

@@ -13,6 +13,8 @@ import signal
 import subprocess
 import sys
 
+from shared.errors import UsageError
+
 _SPIN = "while True: pass"
 
 
@@ -24,7 +26,7 @@ def add_load_argument(p) -> None:
 
 def check_load(n) -> int:
     if isinstance(n, bool) or not isinstance(n, int) or n < 0 or n > 256:
-        raise ValueError(f"--load must be an integer in 0..256, got {n!r}")
+        raise UsageError(f"--load must be an integer in 0..256, got {n!r}")
     return n
 
 

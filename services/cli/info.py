@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 HELP = """Summarise a run file (all its parts): files, start, end and duration, every channel
 (key, message type, schema, count, rate, bytes), the run's metadata (run id, robot, model,
@@ -27,12 +26,7 @@ def register(sub) -> None:
 
 def _run(args) -> int:
     from services.inspect.runinfo import format_info, run_info
-    from shared.recording import RunFileError
 
-    try:
-        info = run_info(args.run)
-    except RunFileError as e:
-        print(f"saguri info: {e}", file=sys.stderr)
-        return 2
+    info = run_info(args.run)  # a RunFileError is one error line, exit code 2
     print(json.dumps(info, indent=2) if args.json else format_info(info))
     return 0

@@ -9,6 +9,7 @@ import sys
 import time
 
 from shared.bus.args import add_bus_arguments, config_from_args
+from shared.errors import UsageError
 
 LS_HELP = """List the services alive on the bus (their liveliness tokens) with their latest
 heartbeat: state, model id, uptime, heartbeat age and counters.
@@ -147,7 +148,7 @@ def _hz(args) -> int:
     from services.inspect.live import Rate, Tap, key_expr
 
     if args.window < 1 or args.period <= 0:
-        raise SystemExit("saguri hz: --window must be >= 1 and --period > 0")
+        raise UsageError("hz: --window must be >= 1 and --period > 0")
     expr = key_expr(args.key_expr, args.robot)
     rates: dict[str, Rate] = {}
     total = 0

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 from shared.bus.args import add_bus_arguments, config_from_args
+from shared.errors import UsageError
 
 HELP = """Ask the running system one question over the bus and print the answer.
 
@@ -50,36 +50,31 @@ def observation(items: list[str]) -> dict:
     obs = {}
     for name, counts in map(parse_bag, items):
         if name in obs:
-            raise SystemExit(f"--bag {name}: given twice")
+            raise UsageError(f"--bag {name}: given twice")
         obs[name] = counts
     return obs
 
 
 def _run(args) -> int:
     from services.inspect import query as q
-    from shared.bus.base import QueryError
     from shared.bus.zbus import ZenohBus
 
     obs = observation(args.bag)
     if args.what == "plan" and not obs:
-        raise SystemExit("saguri query plan: give at least one --bag MODALITY=COUNTS")
+        raise UsageError("query plan: give at least one --bag MODALITY=COUNTS")
     cfg = config_from_args(args)
-    try:
-        with ZenohBus.open(cfg.bus) as bus:
-            robot = q.resolve_robot(bus, SERVED_BY[args.what], args.robot)
-            if args.what == "model":
-                reply = q.ask_model(bus, robot, args.timeout)
-                out, lines = q.model_json(reply), q.model_lines(reply)
-            elif args.what == "posterior":
-                reply = q.ask_posterior(bus, robot, obs, args.timeout, args.seed, args.samples)
-                out, lines = q.posterior_json(reply), q.posterior_lines(reply)
-            else:
-                cands = args.candidates.split(",") if args.candidates else None
-                reply = q.ask_plan(bus, robot, obs, args.timeout, args.policy, args.seed,
-                                   candidates=cands, n_samples=args.samples)
-                out, lines = q.plan_json(reply), q.plan_lines(reply)
-    except QueryError as e:
-        print(f"saguri query {args.what}: {e}", file=sys.stderr)
-        return 1
+    with ZenohBus.open(cfg.bus) as bus:  # a QueryError is one error line, exit code 2
+        robot = q.resolve_robot(bus, SERVED_BY[args.what], args.robot)
+        if args.what == "model":
+            reply = q.ask_model(bus, robot, args.timeout)
+            out, lines = q.model_json(reply), q.model_lines(reply)
+        elif args.what == "posterior":
+            reply = q.ask_posterior(bus, robot, obs, args.timeout, args.seed, args.samples)
+            out, lines = q.posterior_json(reply), q.posterior_lines(reply)
+        else:
+            cands = args.candidates.split(",") if args.candidates else None
+            reply = q.ask_plan(bus, robot, obs, args.timeout, args.policy, args.seed,
+                               candidates=cands, n_samples=args.samples)
+            out, lines = q.plan_json(reply), q.plan_lines(reply)
     print(json.dumps(out) if args.json else "\n".join(lines))
     return 0

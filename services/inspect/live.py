@@ -17,19 +17,20 @@ import zenoh
 
 from shared.contract import ContractError, codec, keys
 from shared.contract import messages as m
+from shared.errors import UsageError
 
 
 def key_expr(expr: str, robot: str | None) -> str:
     """``expr`` as a key expression: a full one (``saguri/@v1/...``) as given, anything else
     relative to the robot's keys (``belief`` -> ``saguri/@v1/<robot>/belief``; robot ``*``
-    when none is given). Raises ``ValueError`` naming a malformed expression."""
+    when none is given). Raises ``UsageError`` naming a malformed expression."""
     expr = expr.strip()
     full = expr if expr.startswith(f"{keys.PREFIX}/") else \
         f"{keys.ROOT}/{robot or '*'}/{expr.strip('/')}"
     try:
         return str(zenoh.KeyExpr.autocanonize(full))
     except zenoh.ZError:
-        raise ValueError(f"{expr!r} is not a valid key expression (e.g. 'belief', "
+        raise UsageError(f"{expr!r} is not a valid key expression (e.g. 'belief', "
                          f"'features/*', 'saguri/@v1/sim/**')") from None
 
 

@@ -7,6 +7,7 @@ import sys
 import time
 
 from shared.contract import keys as k
+from shared.errors import UsageError
 
 
 def on_contract(key: str) -> bool:
@@ -23,7 +24,7 @@ def publish_run(bus, records, speed: float = 1.0, progress: bool = True) -> dict
     from tqdm import tqdm
 
     if speed < 0:
-        raise ValueError("speed must be >= 0")
+        raise UsageError(f"--speed: expected a pace factor >= 0, got {speed}")
     sent = skipped = 0
     t0_rec = t0 = None
     for r in tqdm(records, desc="replay", unit="msg", disable=not progress, file=sys.stderr):
