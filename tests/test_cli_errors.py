@@ -41,7 +41,7 @@ def one_error_line(err: str) -> str:
     (["plan", "--bag", "v=1,2", "--timeout", "0"], ["plan: argument --timeout", "> 0"]),
     (["nosuch"], ["argument COMMAND: invalid choice: 'nosuch'", "see `saguri --help`"]),
     (["run", "nosuch"], ["run: unknown service 'nosuch' (available:", "planner"]),
-    (["run", "cli"], ["run: 'cli' is not a service"]),
+    (["run", "Planner"], ["run: 'Planner' is not a service"]),
     (["launch", "{out}/missing.toml"], ["configuration file", "missing.toml not found"]),
     (["replay", "{out}/missing.mcap", "--mode", "offline"], ["missing.mcap not found"]),
     (["replay", "{out}/missing.mcap"], ["replay: give --mode"]),
