@@ -20,6 +20,8 @@ import time
 
 import numpy as np
 
+from shared.errors import UsageError
+
 ROBOT = "bench_bot"  # the pool's key: every robot's plan queries go to saguri/@v1/<ROBOT>/plan
 ROBOT_B = "bench_bot_b"  # a second planner's own key (the "key per planner" layout)
 
@@ -30,7 +32,7 @@ def parse_robots(text: str) -> list[int]:
     except ValueError:
         values = []
     if not values or any(r < 1 or r > 64 for r in values):
-        raise ValueError(f"--robots must be a comma-separated list of robot counts in 1..64, "
+        raise UsageError(f"--robots must be a comma-separated list of robot counts in 1..64, "
                          f"got {text!r}")
     return values
 

@@ -28,13 +28,12 @@ def register(sub) -> None:
 
 def _run(args) -> int:
     from services.export.foxglove import export_foxglove
-    from shared.recording import RunFileError
+    from shared.errors import UsageError
 
-    try:
+    try:  # a RunFileError is one error line, exit code 2
         counts = export_foxglove(args.run, args.out, args.overwrite)
-    except (RunFileError, FileExistsError) as e:
-        print(f"saguri export: {e}", file=sys.stderr)
-        return 2
+    except FileExistsError as e:
+        raise UsageError(f"export: {e}") from None
     print(f"saguri export: wrote {args.out}: {counts['json']} JSON messages, "
           f"{counts['image']} camera frames, {counts['log']} log lines"
           + (f", {counts['rejected']} undecodable skipped" if counts["rejected"] else ""),

@@ -31,6 +31,14 @@ def say(name: str, line: str, stream=None) -> None:
         out.flush()
 
 
+def _last_line(path: Path) -> str:
+    try:
+        lines = [x for x in path.read_text(errors="replace").splitlines() if x.strip()]
+    except OSError:
+        return ""
+    return lines[-1] if lines else ""
+
+
 class LaunchError(SaguriError, RuntimeError):
     """A process could not be started or did not become ready."""
 
@@ -151,9 +159,11 @@ class Launcher:
                                   f"after {self.spec.ready_timeout_s:g} s")
             time.sleep(0.02)
 
-    @staticmethod
-    def _exited(r: Running) -> LaunchError:
-        r.reader.join(2)  # its last words
+    def _exited(self, r: Running) -> LaunchError:
+        if r.reader is not None:
+            r.reader.join(2)  # its last words
+        elif self.log_dir is not None:
+            r.last_line = _last_line(Path(self.log_dir) / f"{r.spec.name}.log")
         said = r.last_line.removeprefix("saguri: error: ")
         return LaunchError(f"{r.spec.name} exited with code {r.popen.returncode} before it was "
                            "ready" + (f" ({said})" if said else ""))

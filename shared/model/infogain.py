@@ -194,7 +194,7 @@ def capped(particles: np.ndarray, seed: int, max_particles: int | None = None) -
     the same for every candidate of one decision: common random numbers hold)."""
     cap = MAX_PARTICLES if max_particles is None else max_particles
     if isinstance(cap, bool) or not isinstance(cap, (int, np.integer)) or cap < 0 or cap == 1:
-        raise ValueError(f"max_particles must be 0 (no cap) or an int >= 2, got {cap!r}")
+        raise ModelError(f"max_particles must be 0 (no cap) or an int >= 2, got {cap!r}")
     k = particles.shape[0]
     if cap == 0 or k <= cap:
         return particles

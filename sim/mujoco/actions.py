@@ -27,7 +27,7 @@ import numpy as np
 from shared.contract.actions import ACTIONS
 from sim.mujoco import audio
 from sim.mujoco.scene import STRIKER_X0, grasp_height
-from sim.world import RawObservation
+from sim.world import RawObservation, WorldError
 
 Primitive = Callable[..., dict[str, np.ndarray]]   # (scene, rng) -> sensor arrays
 #: action -> its MuJoCo primitive (what `MujocoWorld` can perform).
@@ -38,7 +38,7 @@ N_HAPTIC = 100
 def primitive(action: str) -> Callable[[Primitive], Primitive]:
     """Register the decorated function as the MuJoCo primitive of a registered action."""
     if action not in ACTIONS:
-        raise ValueError(f"no sensing action {action!r} is registered "
+        raise WorldError(f"no sensing action {action!r} is registered "
                          f"(registered: {', '.join(ACTIONS)})")
 
     def register(fn: Primitive) -> Primitive:
