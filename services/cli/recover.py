@@ -8,8 +8,6 @@ The sources are left as they are. Exit code 0, or 2 when the run cannot be read.
 
 from __future__ import annotations
 
-import sys
-
 from shared.recording import RunFileError
 from shared.recording.recover import default_output, recover_run
 
@@ -31,9 +29,8 @@ def _run(args) -> int:
     try:
         out = args.out or default_output(args.run)
         got = recover_run(args.run, out, overwrite=args.force, salvage=args.salvage)
-    except (RunFileError, OSError) as e:
-        print(f"saguri recover: error: {e}", file=sys.stderr)
-        return 2
+    except OSError as e:  # a RunFileError is already one error line, exit code 2
+        raise RunFileError(f"recover: {e}") from None
     segs = ", ".join(f"{s['segment']} ({'finished' if s['finished'] else 'unfinished'})"
                      for s in got.segments)
     print(f"recovered {got.messages} messages from {len(got.sources)} file(s) "
