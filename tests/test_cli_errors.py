@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import socket
 import subprocess
-import time
 
 import pytest
 from bus_fixtures import REPO, free_port, saguri_argv
@@ -122,12 +121,9 @@ def test_port_in_use_is_one_line_and_exit_2():
     assert f"router: cannot listen on {endpoint}" in line and "Address already in use" in line
 
 
-@pytest.mark.integration
-def test_misconfigured_launch_is_refused_at_once(tmp_path):
-    """A missing model stops the launch within seconds, naming model.dir (not after the
-    planner waited a minute for a model)."""
-    spec = tmp_path / "spec.toml"
+def _spec(tmp_path, service: str = "inference") -> str:
     port = free_port()
+    spec = tmp_path / "spec.toml"
     spec.write_text(f"""
 [launch]
 connect = "tcp/127.0.0.1:{port}"
@@ -137,17 +133,42 @@ name = "router"
 command = ["saguri", "router", "--listen", "tcp/127.0.0.1:{port}"]
 service = "router"
 [[process]]
-name = "inference"
-run = "inference"
+name = "{service}_1"
+run = "{service}"
 """)
-    t0 = time.monotonic()
-    code, err, out = _run(["launch", str(spec), "--set", f"model.dir={tmp_path / 'nomodel'}"])
+    return str(spec)
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize("service, sets, words", [
+    ("inference", ["model.dir={tmp}/nomodel"],
+     "inference_1: model.dir: {tmp}/nomodel is not a directory"),
+    ("planner", ["planner.n_samples=-5"], "planner_1: planner.n_samples: must be >= 2, got -5"),
+    ("planner", ["planer.policy=greedy"], "planner_1: unknown configuration key 'planer'"),
+    ("nosuch", [], "nosuch_1: unknown service 'nosuch'"),
+])
+def test_a_misconfigured_launch_starts_nothing(tmp_path, service, sets, words):
+    """Every process's configuration is checked before the first one starts: a missing model
+    or a bad value is one line naming the process and the key, with nothing started."""
+    argv = ["launch", _spec(tmp_path, service)]
+    for item in sets:
+        argv += ["--set", item.format(tmp=tmp_path)]
+    code, err, out = _run(argv)
     assert code == 2, err
-    assert time.monotonic() - t0 < 30
-    line = one_error_line(err)
-    assert line.startswith("saguri: error: inference exited with code 2 before it was ready")
-    assert "inference: model.dir: " in line and "nomodel is not a directory" in line
-    assert "[inference] saguri: error: inference: model.dir:" in out  # its own line, prefixed
+    assert one_error_line(err).startswith(f"saguri: error: {words.format(tmp=tmp_path)}")
+    assert "started" not in out
+
+
+@pytest.mark.integration
+def test_run_check_says_whether_a_service_would_start(tmp_path, model_dir, exp1_dir):
+    from agent_fixtures import agent_sets
+
+    sets = [x for s in agent_sets(model_dir, exp1_dir) for x in ("--set", s)]
+    code, err, out = _run(["run", "planner", "--check", *sets])
+    assert (code, err, out) == (0, "", "")
+    code, err, _ = _run(["run", "planner", "--check", *sets, "--set", "inference.n_samples=1"])
+    assert code == 2
+    assert "planner: inference.n_samples: must be >= 2, got 1" in one_error_line(err)
 
 
 @pytest.mark.integration

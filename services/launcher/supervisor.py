@@ -170,8 +170,12 @@ class Launcher:
 
     # -- lifecycle -------------------------------------------------------------------------
     def start(self, stop: threading.Event | None = None) -> None:
-        """Start every process in order, each only once the previous is ready."""
+        """Check every process's configuration (``preflight``), then start them in order, each
+        only once the previous is ready."""
+        from services.launcher.preflight import preflight
+
         stop = stop or threading.Event()
+        preflight(self.spec)
         for r in self.procs:
             if stop.is_set():
                 return

@@ -21,25 +21,46 @@ def setup_logging() -> None:
     zenoh.try_init_log_from_env()  # RUST_LOG=... shows zenoh's own logs (e.g. ACL denials)
 
 
+def checked_config(cls, args: argparse.Namespace, configure=None):
+    """The layered configuration of service ``cls``, refused (``ConfigError`` naming the key)
+    if the service could not start with it: its own ``check_config`` and the zenoh session's
+    (peer mode, multicast, listeners). Nothing connects."""
+    from shared.bus.zconfig import zenoh_config
+
+    cfg = config_from_args(args, cls.config_class)
+    if configure is not None:
+        configure(cfg, args)
+    cls.check_config(cfg)
+    zenoh_config(cfg.bus)
+    return cfg
+
+
 def service_main(cls, argv: list[str] | None = None, args: argparse.Namespace | None = None,
                  configure=None) -> int:
     """Parse the common flags (plus ``cls.add_arguments(parser)`` if defined), layer the
-    configuration, run the service. ``configure(cfg, args)`` may adjust the config. A
-    ``SaguriError`` (bad configuration, no router, ...) is one line ``saguri: error:
-    <service>: ...`` and exit code 2."""
+    configuration, run the service (``--check``: only check the configuration, exit 0 if the
+    service would start). ``configure(cfg, args)`` may adjust the config. A ``SaguriError``
+    (bad configuration, no router, ...) is one line ``saguri: error: <service>: ...`` and exit
+    code 2."""
     if args is None:
         parser = ArgumentParser(prog=f"saguri run {cls.name}", description=cls.__doc__)
         add_bus_arguments(parser)
+        parser.add_argument("--check", action="store_true",
+                            help="check the configuration and exit (0: the service would "
+                            "start with it); nothing connects")
         if hasattr(cls, "add_arguments"):
             cls.add_arguments(parser)
         args = parser.parse_args(argv)
+    if getattr(args, "check", False):
+        def check() -> int:
+            checked_config(cls, args, configure)
+            return 0
+
+        return run_reporting(check, cls.name)
     setup_logging()
 
     def run() -> int:
-        cfg = config_from_args(args, cls.config_class)
-        if configure is not None:
-            configure(cfg, args)
-        cls.check_config(cfg)
+        cfg = checked_config(cls, args, configure)
         service = cls.from_args(cfg, args) if hasattr(cls, "from_args") else cls(cfg)
         return service.run()
 
