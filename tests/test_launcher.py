@@ -100,6 +100,21 @@ def test_shipped_specs_parse():
     assert local.processes[0].service == "router"
 
 
+def test_shipped_specs_pass_their_preflight(model_dir, exp1_dir):
+    """Every process of the shipped specs would start with its configuration (given a model),
+    and the pre-flight refuses the same spec with a bad value, naming process and key."""
+    from services.launcher import LaunchError
+    from services.launcher.preflight import preflight
+
+    world = [f"model.dir={model_dir}", 'world.kind="dataset"', 'world.split="test"',
+             f"world.data={exp1_dir}"]
+    for name in ("local", "robot", "planner"):
+        preflight(load_spec(REPO / "deploy" / f"{name}.toml", world))
+    bad = load_spec(REPO / "deploy" / "local.toml", [*world, 'planner.policy="psychic"'])
+    with pytest.raises(LaunchError, match="^features: planner.policy: expected one of"):
+        preflight(bad)
+
+
 def test_shipped_configs_have_only_known_sections():
     """A service ignores the tables of other services, so a misspelt table would be ignored
     by all of them: every table must belong to some service's configuration."""

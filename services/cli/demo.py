@@ -15,6 +15,7 @@ from pathlib import Path
 
 from services.cli.train import add_train_arguments
 from services.demo.run import DEFAULT_SPEC
+from shared.limits import POLICIES
 
 
 def register(sub) -> None:
@@ -26,7 +27,7 @@ def register(sub) -> None:
     p.add_argument("--cache", type=Path, default=Path(".cache/saguri"))
     p.add_argument("--retrain", action="store_true", help="ignore a cached model")
     p.add_argument("--objects", default="", help="comma-separated object ids (default: all)")
-    p.add_argument("--policy", default="greedy")
+    p.add_argument("--policy", default="greedy", choices=POLICIES)
     p.add_argument("--stop-threshold", type=float, default=0.1,
                    help="stop when the expected remaining divergence < this (nats; -1: off)")
     p.add_argument("--samples", type=int, default=1000, help="posterior samples K")

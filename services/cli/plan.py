@@ -18,6 +18,7 @@ import numpy as np
 from services.cli.parsing import positive_seconds
 from shared.bus.args import add_bus_arguments, config_from_args
 from shared.errors import UsageError
+from shared.limits import POLICIES
 
 
 def register(sub) -> None:
@@ -26,7 +27,7 @@ def register(sub) -> None:
     p.add_argument("--robot", help="robot key chunk (default: the config's bus.robot)")
     p.add_argument("--bag", action="append", default=[], metavar="MODALITY=COUNTS|FILE",
                    required=True, help="observed bag of features (repeatable)")
-    p.add_argument("--policy", default="greedy")
+    p.add_argument("--policy", default="greedy", choices=POLICIES)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--step", type=int, default=1, help="decision step (seeds derive from it)")
     p.add_argument("--candidates", default=None, help="comma-separated actions to consider")

@@ -8,6 +8,7 @@ import json
 
 from shared.bus.args import add_bus_arguments, config_from_args
 from shared.errors import UsageError
+from shared.limits import POLICIES
 
 HELP = """Ask the running system one question over the bus and print the answer.
 
@@ -36,7 +37,8 @@ def register(sub) -> None:
                    help="observed bag of features (repeatable; posterior, plan)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--samples", type=int, default=None, help="posterior samples K")
-    p.add_argument("--policy", default="greedy", help="plan: selection policy")
+    p.add_argument("--policy", default="greedy", choices=POLICIES,
+                   help="plan: selection policy")
     p.add_argument("--candidates", default=None, help="plan: comma-separated actions")
     p.add_argument("--timeout", type=float, default=10.0, help="seconds (default 10)")
     p.add_argument("--json", action="store_true", help="print the reply as JSON")
