@@ -119,6 +119,7 @@ def test_port_in_use_is_one_line_and_exit_2():
     assert code == 2
     line = one_error_line(err)
     assert f"router: cannot listen on {endpoint}" in line and "Address already in use" in line
+    assert ".rs:" not in line
 
 
 def _spec(tmp_path, service: str = "inference") -> str:

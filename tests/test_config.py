@@ -100,8 +100,12 @@ def test_zenoh_config_refuses_multicast_and_clients_without_router():
         zenoh_config(BusConfig(mode="server"))
     with pytest.raises(ConfigError, match="never peer"):
         zenoh_config(BusConfig(mode="peer"))
-    with pytest.raises(ConfigError, match="bus.cfg"):
+    with pytest.raises(ConfigError, match="bus.cfg") as err:
         zenoh_config(BusConfig(cfg=["no/such/key:1"]))
+    assert ".rs:" not in str(err.value)  # zenoh's source locations are left out
+    with pytest.raises(ConfigError, match="bus.zenoh_config /no/such.json5: No such file") as err:
+        zenoh_config(BusConfig(zenoh_config="/no/such.json5"))
+    assert ".rs:" not in str(err.value)
 
 
 def test_planner_limits_off_only_at_minus_one():

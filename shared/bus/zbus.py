@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import re
 import socket
 import threading
 import time
@@ -12,7 +11,7 @@ from collections.abc import Callable
 import zenoh
 
 from shared.bus.base import QueryError
-from shared.bus.zconfig import put_options, zenoh_config
+from shared.bus.zconfig import put_options, zenoh_config, zenoh_message
 from shared.config import BusConfig
 from shared.contract import keys
 
@@ -58,7 +57,7 @@ def open_failure(bus: BusConfig, error: str) -> str:
     client certificate, one from another CA) exactly like an absent router -- "Unable to
     connect", or "Timeout!" with a connect timeout -- so a plain TCP connection to the
     endpoint tells the two apart."""
-    detail = re.sub(r"\s*at /\S+\.rs:\d+\.?", "", error).strip()
+    detail = zenoh_message(error)
     if bus.mode == "router":
         hint = (" (another process, e.g. a router, listens there)"
                 if "Address already in use" in error else "")

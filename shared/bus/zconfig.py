@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 
 import zenoh
@@ -37,6 +38,11 @@ def instance_name(bus: BusConfig) -> str:
     return keys.chunk(name, "instance")
 
 
+def zenoh_message(error: BaseException | str) -> str:
+    """A zenoh error's text without the Rust source locations it appends."""
+    return re.sub(r"\s*at /\S+\.rs:\d+\.?", "", str(error)).strip()
+
+
 def _get(conf: zenoh.Config, key: str):
     return json.loads(conf.get_json(key))
 
@@ -50,7 +56,7 @@ def _file_config(bus: BusConfig) -> zenoh.Config:
     try:
         conf = zenoh.Config.from_file(bus.zenoh_config)
     except Exception as e:  # zenoh raises its own ZError
-        raise ConfigError(f"{where}: {e}") from None
+        raise ConfigError(f"{where}: {zenoh_message(e)}") from None
     mode = _get(conf, "mode")
     if mode is not None and mode != bus.mode:
         raise ConfigError(f"{where}: sets mode {mode!r}, but this process runs as a "
@@ -102,7 +108,7 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
         try:
             conf.insert_json5(key.strip(), value.strip())
         except Exception as e:
-            raise ConfigError(f"bus.cfg {item!r}: {e}") from None
+            raise ConfigError(f"bus.cfg {item!r}: {zenoh_message(e)}") from None
     if _get(conf, "scouting/multicast/enabled") is not False:
         raise ConfigError("bus.cfg: multicast scouting must stay disabled")
     if _get(conf, "mode") != bus.mode:
