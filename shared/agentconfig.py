@@ -12,6 +12,7 @@ and one list of ``--set`` overrides serve them all; each service uses only its s
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Literal, get_args
@@ -23,6 +24,7 @@ WorldKind = Literal["dataset", "synthetic", "mujoco"]
 WORLDS: tuple[str, ...] = get_args(WorldKind)
 PARAMS_FILE = "params.npz"
 CODEBOOKS_FILE = "codebooks.npz"
+TRAIN_FILE = "train.json"
 
 
 @dataclass
@@ -38,6 +40,18 @@ class ModelConfig:
             raise ConfigError("model.dir (or model.params): no trained model given; run "
                               "`saguri train --out DIR` and pass --set model.dir=DIR")
         return Path(self.dir) / PARAMS_FILE
+
+    def category_names(self, n_categories: int) -> list[str]:
+        """The names of the model's C categories and of the new one (``category_names``)
+        from the model directory's train.json; generic names without one."""
+        meta = {}
+        path = Path(self.dir) / TRAIN_FILE if self.dir else None
+        if path is not None and path.is_file():
+            try:
+                meta = json.loads(path.read_text())
+            except (OSError, ValueError) as e:
+                raise ConfigError(f"model.dir: {path} is unreadable: {e}") from None
+        return category_names(meta, n_categories)
 
     def codebooks_path(self) -> Path | None:
         if self.codebooks:
@@ -60,6 +74,22 @@ class ModelConfig:
             if not path.is_file():
                 raise ConfigError(f"model.dir: {self.dir} has no {PARAMS_FILE} (write a model "
                                   f"there with `saguri train --out {self.dir}`)")
+
+
+def category_names(train_meta: dict, n_categories: int) -> list[str]:
+    """Names of the C+1 posterior entries: ``c<k> <group>`` for category k (the reference
+    group most of its training objects belong to, when the training world has names),
+    ``c<k>`` otherwise, and ``new`` for a category the model has not seen."""
+    given = train_meta.get("category_names")
+    if isinstance(given, list) and len(given) == n_categories + 1:
+        return [str(x) for x in given]
+    groups = {str(k): g for k, g in (train_meta.get("category_groups") or {}).items()}
+    names = {str(k): x for k, x in (train_meta.get("group_names") or {}).items()}
+    out = []
+    for k in range(n_categories):
+        group = names.get(str(groups.get(str(k), "")))
+        out.append(f"c{k} {group}" if group else f"c{k}")
+    return out + ["new"]
 
 
 @dataclass

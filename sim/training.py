@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from shared.agentconfig import CODEBOOKS_FILE, PARAMS_FILE, WorldConfig
+from shared.agentconfig import CODEBOOKS_FILE, PARAMS_FILE, WorldConfig, category_names
 from shared.features import extract, fit_codebooks
 from shared.model.seeds import derive_seed
 from sim.world import WorldError
@@ -120,6 +120,7 @@ def train(out: Path, world: WorldConfig, seed: int = 0, trials: int = 2, iters: 
             "training_ari": round(float(adjusted_rand_index(labels, model.labels_)), 4),
             "category_groups": groups, "group_names": {str(k): v for k, v in lw.names.items()},
             "collect_s": round(t_collect, 2), "total_s": round(time.perf_counter() - t0, 2)}
+    meta["category_names"] = category_names(meta, model.params_.n_categories)
     t1 = time.perf_counter()
     warm_up(model.params_, gains=True)  # fills numba's cache before any service starts
     meta["compile_ahead_s"] = round(time.perf_counter() - t1, 2)

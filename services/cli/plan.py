@@ -24,7 +24,8 @@ from shared.limits import POLICIES
 def register(sub) -> None:
     p = sub.add_parser("plan", help="ask a planner (anywhere on the bus) for the next action",
                        description=__doc__)
-    p.add_argument("--robot", help="robot key chunk (default: the config's bus.robot)")
+    p.add_argument("--robot", help="robot key chunk (default: the robot of the only live "
+                   "planner)")
     p.add_argument("--bag", action="append", default=[], metavar="MODALITY=COUNTS|FILE",
                    required=True, help="observed bag of features (repeatable)")
     p.add_argument("--policy", default="greedy", choices=POLICIES)
@@ -55,35 +56,19 @@ def parse_bag(item: str) -> tuple[str, np.ndarray]:
 
 
 def _run(args) -> int:
-    from shared.bus.service import request
+    from services.inspect import query as q
     from shared.bus.zbus import ZenohBus
-    from shared.contract import keys
-    from shared.contract import messages as m
 
     cfg = config_from_args(args)
-    robot = args.robot or cfg.bus.robot
     obs = {}
     for name, counts in map(parse_bag, args.bag):
         if name in obs:
             raise UsageError(f"--bag {name}: given twice")
         obs[name] = counts
     cands = args.candidates.split(",") if args.candidates else None
-    q = m.PlanQuery(header=m.header(robot, "cli/plan", 0, args.step), observation=obs,
-                    policy=args.policy, candidates=cands, seed=args.seed,
-                    n_samples=args.samples)
     with ZenohBus.open(cfg.bus) as bus:
-        reply = request(bus, keys.plan(robot), q, m.PlanReply, args.timeout)
-    gains = {a: [g.value, g.stderr] for a, g in reply.gains.items()}
-    if args.json:
-        print(json.dumps({"action": reply.action, "policy": reply.policy, "gains": gains,
-                          "remaining": [reply.remaining.value, reply.remaining.stderr],
-                          "n_evals": reply.n_evals, "compute_ms": reply.compute_ms,
-                          "model_id": reply.model_id, "planner": reply.header.source}))
-        return 0
-    print(f"next action: {reply.action or 'stop'}   (policy {reply.policy}, model "
-          f"{reply.model_id}, {reply.compute_ms:.1f} ms on {reply.header.source})")
-    for a, (v, s) in sorted(gains.items(), key=lambda kv: -kv[1][0]):
-        print(f"  {a:8s} IG {v:7.3f} +- {s:.3f} nats")
-    print(f"expected remaining divergence: {reply.remaining.value:.3f} +- "
-          f"{reply.remaining.stderr:.3f} nats")
+        robot = q.resolve_robot(bus, "planner", args.robot)
+        reply = q.ask_plan(bus, robot, obs, args.timeout, args.policy, args.seed, args.step,
+                           cands, args.samples)
+    print(json.dumps(q.plan_json(reply)) if args.json else "\n".join(q.plan_lines(reply)))
     return 0

@@ -146,7 +146,7 @@ def _write(channels: _Channels, rec, msg: m.Message, counts: Counter, names) -> 
         skip = set(IMAGE_STREAMS) if frames else set()
         out, tp = shapes.raw(msg, image_topics, skip), shapes.RawOut
     elif isinstance(msg, m.BeliefMsg):
-        out, tp = shapes.belief(msg, names), shapes.BeliefOut
+        out, tp = shapes.belief(msg, names or msg.categories), shapes.BeliefOut
     elif isinstance(msg, m.Decision):
         out, tp = shapes.decision(msg), shapes.DecisionOut
     elif isinstance(msg, m.Features):

@@ -15,6 +15,7 @@ from functools import cache
 import msgspec
 import numpy as np
 
+from shared import agentconfig
 from shared.contract import messages as m
 
 MAX_VALUES = 65536  # arrays up to this many elements (a shake's sound) carry their values
@@ -110,10 +111,10 @@ def stream(a: np.ndarray) -> Stream:
 
 def category_names(n: int, names: list[str] | None = None) -> list[str]:
     """Names of the ``n`` posterior entries: the given ones, else ``c0, c1, ...`` and
-    ``new`` for the last."""
+    ``new`` for the last (as ``shared.agentconfig.category_names`` without a train.json)."""
     if names and len(names) == n:
         return list(names)
-    return [f"c{k}" for k in range(n - 1)] + ["new"]
+    return agentconfig.category_names({}, n - 1)
 
 
 def belief(b: m.BeliefMsg, names: list[str] | None = None) -> BeliefOut:

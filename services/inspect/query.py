@@ -57,7 +57,8 @@ def plan_json(reply: m.PlanReply) -> dict:
             "gains": {a: [g.value, g.stderr] for a, g in reply.gains.items()},
             "remaining": [reply.remaining.value, reply.remaining.stderr],
             "n_evals": reply.n_evals, "compute_ms": reply.compute_ms,
-            "model_id": reply.model_id, "planner": reply.header.source}
+            "model_id": reply.model_id, "planner": reply.header.source,
+            "category": reply.category}
 
 
 def plan_lines(reply: m.PlanReply) -> list[str]:
@@ -67,6 +68,8 @@ def plan_lines(reply: m.PlanReply) -> list[str]:
         out.append(f"  {a:8s} IG {g.value:7.3f} +- {g.stderr:.3f} nats")
     out.append(f"expected remaining divergence: {reply.remaining.value:.3f} +- "
                f"{reply.remaining.stderr:.3f} nats")
+    if reply.category:
+        out.append(f"most probable category now: {reply.category}")
     return out
 
 
@@ -78,6 +81,7 @@ def model_json(reply: m.ModelReply) -> dict:
             "modalities": {mod: int(ph.shape[1]) for mod, ph in
                            zip(reply.modalities, reply.phi, strict=True)},
             "action_modality": dict(reply.action_modality),
+            "categories": list(reply.categories),
             "weights": [float(w) for w in reply.weights],
             "category_weights": [round(float(b), 6) for b in reply.beta]}
 
@@ -90,6 +94,8 @@ def model_lines(reply: m.ModelReply) -> list[str]:
         f"{mod} ({v})" for mod, v in d["modalities"].items()))
     out.append("actions -> modality: " + (", ".join(
         f"{a} -> {mod}" for a, mod in d["action_modality"].items()) or "(not announced)"))
+    if d["categories"]:
+        out.append("categories: " + ", ".join(d["categories"]))
     return out
 
 
@@ -97,6 +103,7 @@ def posterior_json(reply: m.PosteriorReply) -> dict:
     b = reply.belief
     return {"model_id": reply.model_id, "observed": list(b.observed),
             "posterior": [round(float(p), 6) for p in b.posterior],
+            "categories": list(reply.categories),
             "n_particles": int(b.particles.shape[0]), "served_by": reply.header.source}
 
 
@@ -105,7 +112,9 @@ def posterior_lines(reply: m.PosteriorReply) -> list[str]:
     out = [f"posterior of model {d['model_id']} given {', '.join(d['observed']) or 'nothing'}"
            f" ({d['n_particles']} particles, {d['served_by']}):"]
     order = sorted(range(len(d["posterior"])), key=lambda k: -d["posterior"][k])
+    names = d["categories"] or [f"category {k}" for k in range(len(d["posterior"]))]
+    width = max(len(x) for x in names)
     for k in order:
         p = d["posterior"][k]
-        out.append(f"  category {k:2d}  {p:.4f}  {'#' * round(p * 40)}")
+        out.append(f"  {names[k]:{width}s}  {p:.4f}  {'#' * round(p * 40)}")
     return out

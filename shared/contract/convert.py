@@ -19,13 +19,17 @@ def to_belief(state: m.BeliefState) -> Belief:
                   observed=tuple(state.observed))
 
 
-def model_reply(header: m.Header, params: ModelParams, action_modality=None) -> m.ModelReply:
-    """A ``ModelReply`` carrying ``params``."""
+def model_reply(header: m.Header, params: ModelParams, action_modality=None,
+                categories: list[str] | None = None) -> m.ModelReply:
+    """A ``ModelReply`` carrying ``params`` (and the names of its categories)."""
     return m.ModelReply(header=header, model_id=params.model_id,
                         modalities=list(params.modalities), phi=list(params.phi),
                         beta=params.beta, lam=float(params.lam), weights=params.weights,
                         n_features=params.n_features,
-                        action_modality=dict(action_modality or {}))
+                        action_modality=dict(action_modality or {}),
+                        categories=list(categories or []),
+                        vocab={mod: int(ph.shape[1]) for mod, ph in
+                               zip(params.modalities, params.phi, strict=True)})
 
 
 def model_params(msg: m.ModelReply) -> ModelParams:

@@ -22,7 +22,7 @@ from shared.contract.keys import chunk
 from shared.contract.model_check import check_model_reply
 from shared.limits import N_SAMPLES, PARTICLES
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: category names (beliefs, decisions, replies), ModelReply.vocab
 
 
 class Header(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
@@ -86,7 +86,22 @@ def _gains(field: str, gains) -> None:
 
 
 def _bags(field: str, bags) -> dict[str, np.ndarray]:
+    if not bags:
+        raise ContractError(field, "is empty: give the bag of at least one observed modality "
+                            "(nothing observed yet is the model's prior, not a query)")
     return {m: v.counts(f"{field}.{m}", c) for m, c in bags.items()}
+
+
+def _categories(field: str, names: list[str], n_columns: int) -> None:
+    """Category names, if given, name each of the ``n_columns`` posterior entries once."""
+    if not names:
+        return
+    if len(names) != n_columns:
+        raise ContractError(field, f"has {len(names)} names for {n_columns} categories")
+    for i, x in enumerate(names):
+        v.name(f"{field}[{i}]", x)
+    if len(set(names)) != len(names):
+        raise ContractError(field, "names a category twice")
 
 
 class EpisodeEvent(Message, tag="episode_event"):
@@ -171,10 +186,12 @@ class BeliefMsg(Message, tag="belief"):
     belief: BeliefState
     model_id: str  # the model the belief was computed with: a planner acts only on its own
     object_id: str = ""
+    categories: list[str] = []  # the name of each posterior entry (C+1; the last: "new")
     MODALITY_FIELDS = ("belief.observed",)
 
     def __post_init__(self):
         v.name("model_id", self.model_id)
+        _categories("categories", self.categories, self.belief.posterior.shape[0])
 
 
 class Decision(Message, tag="decision"):
@@ -186,6 +203,7 @@ class Decision(Message, tag="decision"):
     compute_ms: float
     model_id: str = ""
     reason: str = ""  # why it stopped, or how it chose
+    category: str = ""  # name of the most probable category of the belief decided on
     ACTION_FIELDS = ("action", "gains")
 
     def __post_init__(self):
@@ -245,10 +263,16 @@ class PlanReply(_Reply, tag="plan_reply"):
     n_evals: int = 0
     compute_ms: float = 0.0
     model_id: str = ""
+    posterior: np.ndarray | None = None  # (C+1,) the belief the plan was computed from
+    categories: list[str] = []  # the name of each posterior entry
+    category: str = ""  # the name of the most probable category
     ACTION_FIELDS = ("action", "gains")
 
     def __post_init__(self):
         _gains("gains", self.gains)
+        if self.posterior is not None:
+            self.posterior = v.probabilities("posterior", self.posterior, 1)
+            _categories("categories", self.categories, self.posterior.shape[0])
         if self.error is None and self.remaining is None:
             raise ContractError("remaining", "required in a successful reply")
 
@@ -270,10 +294,13 @@ class PosteriorQuery(Message, tag="posterior_query"):
 class PosteriorReply(_Reply, tag="posterior_reply"):
     belief: BeliefState | None = None
     model_id: str = ""
+    categories: list[str] = []  # the name of each posterior entry
 
     def __post_init__(self):
         if self.error is None and self.belief is None:
             raise ContractError("belief", "required in a successful reply")
+        if self.belief is not None:
+            _categories("categories", self.categories, self.belief.posterior.shape[0])
 
 
 class ModelQuery(Message, tag="model_query"):
@@ -291,10 +318,17 @@ class ModelReply(_Reply, tag="model_reply"):
     weights: np.ndarray | None = None  # (M,)
     n_features: np.ndarray | None = None  # (M,) int64
     action_modality: dict[str, str] = {}
+    categories: list[str] = []  # the name of each category (C+1; the last: "new")
+    vocab: dict[str, int] = {}  # modality -> vocabulary size (phi's columns), for clients
 
     def __post_init__(self):
         if self.error is None:
             check_model_reply(self)
+            _categories("categories", self.categories, self.beta.shape[0])
+            for i, mod in enumerate(self.modalities):
+                if mod in self.vocab and self.vocab[mod] != self.phi[i].shape[1]:
+                    raise ContractError(f"vocab.{mod}", f"is {self.vocab[mod]}, phi has "
+                                        f"{self.phi[i].shape[1]} columns")
 
 
 class ServedQuery(Message, tag="served_query"):

@@ -37,6 +37,7 @@ class InferenceService(Service):
         path = self.cfg.model.params_path()
         self.params = ModelParams.load(path)
         self.model_id = self.params.model_id
+        self.categories = self.cfg.model.category_names(self.params.n_categories)
         p = self.params
         log.info("model %s from %s: %d categories, modalities %s", p.model_id, path,
                  p.n_categories, ",".join(p.modalities))
@@ -92,7 +93,7 @@ class InferenceService(Service):
             self.counters["beliefs"] += 1
             self.publish(keys.belief(self.robot), m.BeliefMsg(
                 header=self.header(bags.episode, step), belief=belief_state(belief),
-                model_id=self.model_id, object_id=bags.object_id))
+                model_id=self.model_id, object_id=bags.object_id, categories=self.categories))
 
     # -- queries -------------------------------------------------------------------------------
     def on_posterior(self, q: m.PosteriorQuery) -> m.PosteriorReply:
@@ -107,10 +108,10 @@ class InferenceService(Service):
             belief = recognize_step(self.params, q.observation, q.seed, q.header.step, n,
                                     recognize_kwargs=self.kwargs)
         return m.PosteriorReply(header=self.header(), belief=belief_state(belief),
-                                model_id=self.model_id)
+                                model_id=self.model_id, categories=self.categories)
 
     def on_model(self, q: m.ModelQuery) -> m.ModelReply:
         if q.model_id is not None and q.model_id != self.model_id:
             raise ContractError("model_id", f"this inference holds model {self.model_id}, "
                                 f"not {q.model_id}", "model_mismatch")
-        return model_reply(self.header(), self.params, self.action_modality)
+        return model_reply(self.header(), self.params, self.action_modality, self.categories)

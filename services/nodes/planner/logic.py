@@ -51,7 +51,8 @@ class LiveEpisode:
 
 
 def answer(params, q: m.PlanQuery, settings: PlannerSettings, action_modality: dict[str, str],
-           action_duration: dict[str, float] | None) -> m.PlanReply:
+           action_duration: dict[str, float] | None,
+           categories: list[str] | None = None) -> m.PlanReply:
     """The reply to one plan query (ContractError naming the field for a bad one)."""
     t0 = time.perf_counter()
     if q.policy not in POLICIES:
@@ -92,7 +93,10 @@ def answer(params, q: m.PlanQuery, settings: PlannerSettings, action_modality: d
     belief = (agent.recognize(q.observation) if q.observation is not None
               else to_belief(q.belief))
     d = agent.decide(belief)
+    names = list(categories or [])
     return m.PlanReply(header=q.header, action=d.action, policy=q.policy,
                        gains=gains_by_action(d), remaining=gain(d.remaining),
                        n_evals=d.n_ig_evaluations,
-                       compute_ms=(time.perf_counter() - t0) * 1e3, model_id=params.model_id)
+                       compute_ms=(time.perf_counter() - t0) * 1e3, model_id=params.model_id,
+                       posterior=belief.posterior, categories=names,
+                       category=names[int(belief.posterior.argmax())] if names else "")

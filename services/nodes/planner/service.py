@@ -10,7 +10,7 @@ import logging
 import time
 
 from services.nodes.planner.logic import LiveEpisode, answer, gain, gains_by_action
-from shared.agentconfig import AgentConfig, planner_limits
+from shared.agentconfig import AgentConfig, category_names, planner_limits
 from shared.bus.base import QueryError
 from shared.bus.early import EarlyMessages
 from shared.bus.service import Service
@@ -38,7 +38,7 @@ class PlannerService(Service):
 
     def setup(self) -> None:
         pc = self.cfg.planner
-        self.params, given = self._load_model()
+        self.params, given, self.categories = self._load_model()
         self.model_id = self.params.model_id
         self.settings = PlannerSettings.from_config(self.cfg)
         self._set_actions(given)
@@ -54,14 +54,17 @@ class PlannerService(Service):
 
     def _load_model(self):
         if self.cfg.planner.model_from_file(self.cfg.model):
-            return ModelParams.load(self.cfg.model.params_path()), None
+            params = ModelParams.load(self.cfg.model.params_path())
+            return params, None, self.cfg.model.category_names(params.n_categories)
         deadline = time.monotonic() + self.cfg.planner.model_timeout_s
         while True:
             try:
                 reply = self.request(keys.model(self.robot), m.ModelQuery(header=self.header()),
                                      m.ModelReply)
                 log.info("model %s fetched from %s", reply.model_id, reply.header.source)
-                return model_params(reply), dict(reply.action_modality)
+                params = model_params(reply)
+                return params, dict(reply.action_modality), (
+                    list(reply.categories) or category_names({}, params.n_categories))
             except QueryError as e:
                 if time.monotonic() > deadline or self.stopping or e.code not in (
                         "unavailable", "timeout"):
@@ -105,10 +108,12 @@ class PlannerService(Service):
         self.publish(keys.decision(self.robot), m.Decision(
             header=self.header(e, d.step), action=d.action, policy=self.settings.policy,
             gains=gains_by_action(d), remaining=gain(d.remaining), n_evals=d.n_ig_evaluations,
-            compute_ms=ms, model_id=self.model_id, reason=d.stopped))
+            compute_ms=ms, model_id=self.model_id, reason=d.stopped,
+            category=self.categories[int(msg.belief.posterior.argmax())]))
 
     def on_plan(self, q: m.PlanQuery) -> m.PlanReply:
         if q.model_id is not None and q.model_id != self.model_id:
             raise ContractError("model_id", f"this planner holds model {self.model_id}, not "
                                 f"{q.model_id}", "model_mismatch")
-        return answer(self.params, q, self.settings, self.action_modality, self.action_duration)
+        return answer(self.params, q, self.settings, self.action_modality, self.action_duration,
+                      self.categories)
