@@ -78,8 +78,8 @@ class ModelConfig:
 
 def category_names(train_meta: dict, n_categories: int) -> list[str]:
     """Names of the C+1 posterior entries: ``c<k> <group>`` for category k (the reference
-    group most of its training objects belong to, when the training world has names),
-    ``c<k>`` otherwise, and ``new`` for a category the model has not seen."""
+    group most of its training objects belong to: its name, else ``group <id>``), ``c<k>``
+    without labels, and ``new`` for a category the model has not seen."""
     given = train_meta.get("category_names")
     if isinstance(given, list) and len(given) == n_categories + 1:
         return [str(x) for x in given]
@@ -87,7 +87,8 @@ def category_names(train_meta: dict, n_categories: int) -> list[str]:
     names = {str(k): x for k, x in (train_meta.get("group_names") or {}).items()}
     out = []
     for k in range(n_categories):
-        group = names.get(str(groups.get(str(k), "")))
+        g = groups.get(str(k))
+        group = names.get(str(g)) or (f"group {g}" if g else "")  # group 0: no label
         out.append(f"c{k} {group}" if group else f"c{k}")
     return out + ["new"]
 

@@ -16,7 +16,8 @@ def test_names_from_training_metadata(tmp_path):
     meta = {"category_groups": {"0": 2, "1": 1, "2": 2}, "group_names": {"1": "cup",
                                                                          "2": "bell"}}
     assert category_names(meta, 3) == ["c0 bell", "c1 cup", "c2 bell", "new"]
-    assert category_names({"category_groups": {0: 1}}, 1) == ["c0", "new"]  # no names
+    assert category_names({"category_groups": {0: 1}}, 1) == ["c0 group 1", "new"]  # no names
+    assert category_names({"category_groups": {0: 0}}, 1) == ["c0", "new"]  # no labels
     assert category_names({}, 2) == ["c0", "c1", "new"]
     given = {"category_names": ["a", "b", "new"], **meta}
     assert category_names(given, 2) == ["a", "b", "new"]
@@ -25,6 +26,9 @@ def test_names_from_training_metadata(tmp_path):
                                          '"group_names": {"1": "cup"}}')
     assert ModelConfig(dir=str(tmp_path)).category_names(1) == ["c0 cup", "new"]
     assert ModelConfig(dir=str(tmp_path / "none")).category_names(1) == ["c0", "new"]
+    (tmp_path / "train.json").write_text("{not json")
+    with pytest.raises(ValueError, match="unreadable"):
+        ModelConfig(dir=str(tmp_path)).category_names(1)
 
 
 def test_names_travel_in_beliefs_replies_and_model():

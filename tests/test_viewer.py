@@ -14,14 +14,12 @@ import pytest
 from bus_fixtures import ROBOT, bus_config, saguri_argv, wait_until
 from contract_samples import samples
 
-os.environ.setdefault("RERUN_TELEMETRY", "false")
-
-from services.nodes.viewer.blueprint import blueprint  # noqa: E402
-from services.nodes.viewer.convert import to_rrd  # noqa: E402
-from services.nodes.viewer.views import spectrogram  # noqa: E402
-from shared.contract import decode, encode, keys  # noqa: E402
-from shared.contract import messages as m  # noqa: E402
-from shared.recording import RunReader, RunWriter  # noqa: E402
+from services.nodes.viewer.blueprint import blueprint  # the package turns analytics off
+from services.nodes.viewer.convert import to_rrd
+from services.nodes.viewer.views import spectrogram
+from shared.contract import decode, encode, keys
+from shared.contract import messages as m
+from shared.recording import RunReader, RunWriter
 
 N_STEPS = 4
 RERUN = Path(sys.executable).with_name("rerun")
@@ -91,7 +89,7 @@ def test_to_rrd_from_a_run_file(tmp_path):
     if RERUN.exists():
         out = subprocess.run([str(RERUN), "rrd", "verify", str(tmp_path / "run.rrd")],
                              capture_output=True, text=True, timeout=60,
-                             env={**os.environ, "RERUN_TELEMETRY": "false"})
+                             env=dict(os.environ))  # XDG_CONFIG_HOME: analytics off
         assert out.returncode == 0, out.stderr[-2000:]
 
 

@@ -30,6 +30,7 @@ COMMAND_MODULES = [
     "services.cli.query",
     "services.cli.export",
     "services.cli.recover",
+    "services.cli.view",
 ]
 
 

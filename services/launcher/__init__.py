@@ -26,7 +26,8 @@ def launch(spec_path: str, only: list[str] = (), sets: list[str] = (),
     try:
         launcher.start(stop)
         if not stop.is_set():
-            say("launch", f"all {len(spec.processes)} processes ready; Ctrl-C stops them")
+            say("launch", f"all {len(spec.processes)} processes ready (run {launcher.run_id}); "
+                "Ctrl-C stops them")
         launcher.supervise(stop)
         return 0
     finally:

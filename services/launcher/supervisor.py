@@ -20,6 +20,7 @@ from shared.bus.zbus import ZenohBus
 from shared.config import ServiceConfig, load_config
 from shared.contract import keys
 from shared.errors import SaguriError
+from shared.recording.format import run_id
 
 _print_lock = threading.Lock()
 
@@ -73,6 +74,8 @@ class Launcher:
         cfg = load_config(ServiceConfig, spec.config, bus_sets)
         cfg.bus.robot, cfg.bus.mode, cfg.bus.connect = spec.robot, "client", [spec.connect]
         self.bus_cfg = cfg.bus
+        # One run id for the whole launch: the recorder's .mcap and the viewer's .rrd.
+        self.run_id = run_id()
 
     # -- processes -------------------------------------------------------------------------
     def token(self, p: ProcessSpec) -> str:
@@ -80,7 +83,7 @@ class Launcher:
 
     def _spawn(self, r: Running) -> None:
         env = {**os.environ, "SAGURI_INSTANCE": r.spec.name, "PYTHONUNBUFFERED": "1",
-               **r.spec.env}
+               "SAGURI_RUN_ID": self.run_id, **r.spec.env}
         out = subprocess.PIPE
         if self.log_dir is not None:
             out = open(Path(self.log_dir) / f"{r.spec.name}.log", "ab")  # noqa: SIM115

@@ -1,14 +1,14 @@
 """``saguri run viewer``: the live loop in rerun (saved to runs/<run-id>.rrd by default).
 
-This package is the only code that imports rerun. Its analytics are turned off here, before
-rerun is imported (and for any viewer it spawns), unless RERUN_TELEMETRY is set already.
+This package is the only code that imports rerun. rerun's usage analytics are turned off
+here, before rerun is imported, for this process and every viewer it starts (``rerun_env``).
 """
 
 from __future__ import annotations
 
-import os
+from services.nodes.viewer.rerun_env import analytics_off
 
-os.environ.setdefault("RERUN_TELEMETRY", "false")
+analytics_off()
 
 
 def main(argv: list[str] | None = None) -> int:

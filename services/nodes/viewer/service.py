@@ -1,8 +1,9 @@
 """The viewer: the live loop in rerun (the only code that imports rerun, with ``views`` and
 ``blueprint``). Subscribes to every key of its robot; each valid message goes through
 ``LoopLogger``. Outputs (``viewer.outputs``, any combination): ``save`` a .rrd (the headless
-default), ``spawn`` a native viewer, ``connect`` to a running one, ``serve`` a gRPC server
-bound to loopback. Memory limits apply to the spawned viewer and the server."""
+default), ``spawn`` a native viewer (this environment's ``rerun`` binary), ``connect`` to a
+running one, ``serve`` a gRPC server bound to loopback and the web viewer on ``web_port``
+(open ``web_url``). Memory limits apply to the spawned viewer and the server."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from typing import Annotated, Literal, get_args
 import rerun as rr
 
 from services.nodes.viewer.blueprint import blueprint
+from services.nodes.viewer.rerun_env import viewer_binary
 from services.nodes.viewer.views import LoopLogger
 from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
@@ -38,6 +40,7 @@ class ViewerSection:
     url: str = "rerun+http://127.0.0.1:9876/proxy"  # "connect" target
     bind: str = "127.0.0.1"  # "serve": loopback only unless changed
     port: int = 9876  # "serve" and "spawn" port
+    web_port: int = 9090  # "serve": the web viewer's HTTP port (its assets only; data is gRPC)
     memory_limit: str = "25%"  # the spawned viewer drops its oldest data beyond this
     server_memory_limit: str = "256MiB"  # the gRPC server's buffer for late viewers
     # at most one image per camera entity per this period
@@ -47,6 +50,18 @@ class ViewerSection:
 @dataclass
 class ViewerConfig(AgentConfig):
     viewer: ViewerSection = field(default_factory=ViewerSection)
+
+
+def grpc_url(vc: ViewerSection) -> str:
+    host = "127.0.0.1" if vc.bind in ("0.0.0.0", "") else vc.bind  # noqa: S104
+    return f"rerun+http://{host}:{vc.port}/proxy"
+
+
+def web_url(vc: ViewerSection) -> str:
+    """The address to open in a browser for the "serve" output."""
+    from urllib.parse import quote
+
+    return f"http://127.0.0.1:{vc.web_port}/?url={quote(grpc_url(vc), safe='')}"
 
 
 def open_recording(vc: ViewerSection, run_id: str) -> tuple[rr.RecordingStream, Path | None]:
@@ -65,11 +80,14 @@ def open_recording(vc: ViewerSection, run_id: str) -> tuple[rr.RecordingStream, 
         elif out == "serve":
             sinks.append(rr.GrpcServerSink(vc.bind, vc.port,
                                            server_memory_limit=vc.server_memory_limit))
+            rr.serve_web_viewer(web_port=vc.web_port, open_browser=False,
+                                connect_to=grpc_url(vc))
         elif out == "connect":
             sinks.append(rr.GrpcSink(vc.url))
         elif out == "spawn":
             rr.spawn(port=vc.port, connect=False, memory_limit=vc.memory_limit,
-                     server_memory_limit=vc.server_memory_limit, recording=rec)
+                     server_memory_limit=vc.server_memory_limit, recording=rec,
+                     executable_path=str(viewer_binary()))
             sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{vc.port}/proxy"))
     rec.set_sinks(*sinks, default_blueprint=blueprint())
     return rec, path
@@ -108,8 +126,9 @@ class ViewerService(Service):
         self.rec, self.path = open_recording(vc, rid)
         self.logger = LoopLogger(self.rec, vc.image_period_s)
         self.subscribe(keys.robot_all(self.robot), codec.ANY_MESSAGE, self.on_message)
-        log.info("viewing robot %s -> %s", self.robot, ", ".join(
-            f"{o} {self.path}" if o == "save" else o for o in vc.outputs))
+        where = {"save": f"save {self.path}", "serve": f"serve {web_url(vc)}"}
+        log.info("viewing robot %s -> %s", self.robot, ", ".join(where.get(o, o)
+                                                                 for o in vc.outputs))
 
     def on_message(self, msg, key: str) -> None:
         self.logger.log(msg, time.time_ns())

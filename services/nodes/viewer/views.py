@@ -1,14 +1,17 @@
 """``LoopLogger``: contract messages -> rerun entities. The live viewer and ``saguri replay
 --to-rrd`` both log through it, so a converted run shows exactly the live views.
 
-Timelines: ``step`` (a run-wide count of agent steps: one per new (episode, step) pair),
-``episode`` and ``sim_time`` (the summed duration of the actions performed so far).
+Timelines: ``step`` (the step within its episode, from the header: 0 at each episode's
+start), ``episode``, ``run_step`` (a run-wide count of agent steps: one per new (episode, step)
+pair, the blueprint's default) and ``sim_time`` (the summed duration of the actions so far).
 Entities:
     camera/<action>/view<i>           Image (at most one per ``image_period_s`` per entity)
     sensors/<action>/waveform         LineStrips2D of the audio; .../spectrogram Image
     sensors/<action>/<trace>          LineStrips2D of haptic/joint traces (one strip per channel)
     features/<modality>               BarChart of the bag of features
     belief/posterior                  BarChart of P(category | observations), each belief
+    belief/category/<k>               Scalars: P(category k), its series named by the category
+    belief/named                      TextDocument: the posterior by category name, sorted
     belief/map_probability, belief/entropy      Scalars
     planner/gain/<action>             Scalars [IG, IG - 2 se, IG + 2 se] (error band)
     planner/gains                     BarChart of IG per candidate (in ``planner/candidates`` order)
@@ -22,10 +25,16 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 
+from shared.agentconfig import category_names as _named
 from shared.contract import messages as m
 
 BAND = ["value", "-2 se", "+2 se"]
 MAX_TRACE_POINTS = 2000
+
+
+def category_names(n: int, given: list[str]) -> list[str]:
+    """The names of ``n`` posterior entries: the message's, else generic ones."""
+    return list(given) if len(given) == n else _named({}, n - 1)
 
 
 def _band(g: m.Gain) -> list[float]:
@@ -63,7 +72,7 @@ class LoopLogger:
     def __init__(self, rec: rr.RecordingStream, image_period_s: float = 0.5):
         self.rec = rec
         self.image_period_ns = int(image_period_s * 1e9)
-        self.step = -1
+        self.run_step = -1
         self.sim_time = 0.0
         self._seen: set[tuple[int, int]] = set()
         self._last_image: dict[str, int] = {}
@@ -74,8 +83,9 @@ class LoopLogger:
     def _time(self, h: m.Header) -> None:
         if (h.episode, h.step) not in self._seen:
             self._seen.add((h.episode, h.step))
-            self.step += 1
-        self.rec.set_time("step", sequence=self.step)
+            self.run_step += 1
+        self.rec.set_time("run_step", sequence=self.run_step)
+        self.rec.set_time("step", sequence=h.step)
         self.rec.set_time("episode", sequence=h.episode)
         self.rec.set_time("sim_time", duration=self.sim_time)
 
@@ -139,7 +149,17 @@ class LoopLogger:
     def _on_BeliefMsg(self, b: m.BeliefMsg, t_ns: int) -> None:
         self._time(b.header)
         p = b.belief.posterior
+        names = category_names(p.shape[0], b.categories)
         self._log("belief/posterior", rr.BarChart(p))
+        for k, (name, x) in enumerate(zip(names, p, strict=True)):
+            self._series(f"belief/category/{k}", [float(x)], [name])
+        order = np.argsort(-p, kind="stable")
+        self._log("belief/named", rr.TextDocument(
+            f"**episode {b.header.episode} step {b.header.step}** ({b.object_id or '?'}, "
+            f"observed {', '.join(b.belief.observed) or 'nothing'})\n\n"
+            "| category | P |\n|---|---|\n" + "\n".join(
+                f"| {names[k]} | {p[k]:.3f} |" for k in order),
+            media_type=rr.MediaType.MARKDOWN))
         self._log("belief/map_probability", rr.Scalars([float(p.max())]))
         nz = p[p > 0]
         self._log("belief/entropy", rr.Scalars([float(-(nz * np.log(nz)).sum())]))
@@ -156,6 +176,8 @@ class LoopLogger:
         table = ", ".join(f"{a} {g.value:.3f}±{g.stderr:.3f}" for a, g in
                           sorted(d.gains.items(), key=lambda kv: -kv[1].value))
         what = d.action if d.action is not None else f"STOP ({d.reason or 'stop'})"
+        if d.category:
+            what += f" (most probable: {d.category})"
         self._log("log/decisions", rr.TextLog(
             f"episode {d.header.episode} step {d.header.step}: {what} [{d.policy}] "
             f"IG {table or '-'}; remaining {d.remaining.value:.3f}±{d.remaining.stderr:.3f}; "

@@ -1,0 +1,65 @@
+"""``saguri view RUN``: open a run in rerun's viewer, native or in the browser.
+
+A ``.rrd`` opens as it is; a ``.mcap`` run is converted first (the live viewer's views, into a
+temporary ``.rrd`` removed when the viewer exits). The viewer is this environment's ``rerun``
+binary, with analytics off like every rerun entry point here (``rerun_env``).
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from services.nodes.viewer.rerun_env import viewer_binary
+from shared.config import ConfigError
+
+
+def viewer_argv(rrd: Path, web: bool = False, port: int = 9876, web_port: int = 9090,
+                bind: str = "127.0.0.1") -> list[str]:
+    argv = [str(viewer_binary())]
+    if web:  # a web viewer over HTTP and a gRPC server holding the recording
+        argv += ["--serve-web", "--bind", bind, "--port", str(port), "--web-viewer-port",
+                 str(web_port)]
+    return [*argv, str(rrd)]
+
+
+def view(path: str | Path, web: bool = False, port: int = 9876, web_port: int = 9090,
+         bind: str = "127.0.0.1") -> int:
+    """Open ``path`` (.rrd or .mcap) and wait until the viewer exits; its exit code."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"{path}: no such file")
+    if path.suffix not in (".rrd", ".mcap"):
+        raise ConfigError(f"{path}: expected a run file (.mcap) or a rerun recording (.rrd)")
+    if path.suffix == ".rrd":
+        return _run(viewer_argv(path, web, port, web_port, bind), web, port, web_port)
+    from services.nodes.viewer.convert import to_rrd
+    from shared.recording import RunReader
+
+    reader = RunReader(path)
+    with tempfile.TemporaryDirectory(prefix="saguri-view-") as tmp:
+        rrd = Path(tmp) / f"{path.stem}.rrd"
+        to_rrd(reader.records(), rrd, str(reader.meta.get("run_id") or path.stem))
+        return _run(viewer_argv(rrd, web, port, web_port, bind), web, port, web_port)
+
+
+def _run(argv: list[str], web: bool, port: int, web_port: int) -> int:
+    if web:
+        from urllib.parse import quote
+
+        url = quote(f"rerun+http://127.0.0.1:{port}/proxy", safe="")
+        print(f"saguri view: open http://127.0.0.1:{web_port}/?url={url} (Ctrl-C stops)",
+              file=sys.stderr, flush=True)
+    def stop(*_):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)  # subprocess.run then ends the viewer
+    try:
+        return subprocess.run(argv).returncode
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        signal.signal(signal.SIGTERM, previous)

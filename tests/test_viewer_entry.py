@@ -1,0 +1,141 @@
+"""rerun entry points: the venv's viewer binary found without PATH, analytics off, names and
+per-episode steps in the recording, one run id per launch, `saguri view` serving a run."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import msgspec
+import pytest
+from bus_fixtures import REPO, ROBOT, free_port, saguri_argv
+from test_viewer import RERUN, loop_messages
+
+from shared.contract import decode, encode, keys
+from shared.contract import messages as m
+from shared.recording import RunReader, RunWriter
+
+
+def _py(code: str, env: dict) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60, cwd=REPO, env=env)
+
+
+def test_viewer_binary_found_without_path_and_analytics_off(tmp_path):
+    env = {**os.environ, "PATH": "/usr/bin:/bin", "XDG_CACHE_HOME": str(tmp_path)}
+    env.pop("XDG_CONFIG_HOME", None)
+    out = _py("import os, services.nodes.viewer\n"
+              "from services.nodes.viewer.rerun_env import viewer_binary\n"
+              "print(viewer_binary()); print(os.environ['XDG_CONFIG_HOME'])", env)
+    assert out.returncode == 0, out.stderr
+    binary, home = out.stdout.split()
+    assert Path(binary) == RERUN and Path(home) == tmp_path / "saguri" / "rerun-config"
+    config = subprocess.run([binary, "analytics", "config"], capture_output=True, text=True,
+                            timeout=60, env={**env, "XDG_CONFIG_HOME": home})
+    assert json.loads(config.stdout)["analytics_enabled"] is False
+    assert json.loads((Path(home) / "rerun" / "analytics.json").read_text())[
+        "analytics_enabled"] is False
+
+
+def two_episodes() -> list[tuple[str, bytes]]:
+    """The loop of test_viewer twice (episodes 1 and 2), beliefs with category names."""
+    out = []
+    for episode in (1, 2):
+        for key, payload in loop_messages():
+            if key == keys.belief(ROBOT):
+                msg = decode(payload, m.BeliefMsg)
+                msg.categories = ["c0 cup", "c1 bell", "new"]
+                payload = encode(msg)
+            raw = msgspec.msgpack.decode(payload)
+            raw["header"]["episode"] = episode
+            out.append((key, msgspec.msgpack.encode(raw)))
+    return out
+
+
+def test_named_posterior_and_per_episode_steps(tmp_path):
+    from rerun.chunk import RrdReader
+
+    from services.nodes.viewer.convert import to_rrd
+
+    path = tmp_path / "run.mcap"
+    with RunWriter(path, {"run_id": "named"}) as w:
+        for i, (key, payload) in enumerate(two_episodes()):
+            w.write(key, payload, 1_700_000_000_000_000_000 + i * 10**8)
+    to_rrd(RunReader(path).records(), tmp_path / "run.rrd", "named")
+    steps, names, docs = [], {}, []
+    for ch in RrdReader(tmp_path / "run.rrd").stream():
+        rb = ch.to_record_batch()
+        if ch.entity_path == "/belief/posterior" and not ch.is_static:
+            steps += list(zip(rb.column("episode").to_pylist(), rb.column("step").to_pylist(),
+                              rb.column("run_step").to_pylist(), strict=True))
+        elif ch.entity_path.startswith("/belief/category/") and ch.is_static:
+            names[ch.entity_path] = rb.column("SeriesLines:names").to_pylist()[0][0]
+        elif ch.entity_path == "/belief/named" and not ch.is_static:
+            docs += [str(x) for x in rb.column(rb.schema.names[-1]).to_pylist()]
+    assert sorted(steps) == [(e, s, (e - 1) * 5 + s) for e in (1, 2) for s in range(4)]
+    assert names == {"/belief/category/0": "c0 cup", "/belief/category/1": "c1 bell",
+                     "/belief/category/2": "new"}
+    assert docs and all("| c0 cup | 0.500 |" in d for d in docs)
+
+
+@pytest.mark.integration
+def test_one_run_id_for_the_mcap_and_the_rrd_of_a_launch(tmp_path):
+    from agent_fixtures import write_spec
+
+    from services.launcher import Launcher, load_spec
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    env = os.environ.pop("SAGURI_RUN_ID", None)
+    try:
+        spec = load_spec(write_spec(tmp_path / "spec.toml", endpoint, [], ROBOT,
+                                    ("router", "recorder", "viewer"),
+                                    args={"viewer": ["--set", f"viewer.dir={tmp_path}"],
+                                          "recorder": ["--set", f"recorder.dir={tmp_path}"]}))
+        launcher = Launcher(spec)
+        try:
+            launcher.start(None)
+        finally:
+            launcher.stop()
+    finally:
+        if env is not None:
+            os.environ["SAGURI_RUN_ID"] = env
+    mcaps, rrds = list(tmp_path.glob("*.mcap")), list(tmp_path.glob("*.rrd"))
+    assert len(mcaps) == 1 and len(rrds) == 1
+    assert mcaps[0].stem == rrds[0].stem == launcher.run_id
+    assert RunReader(mcaps[0]).meta["run_id"] == launcher.run_id
+
+
+@pytest.mark.integration
+def test_saguri_view_serves_a_run_to_the_browser(start_process, tmp_path):
+    path = tmp_path / "run.mcap"
+    with RunWriter(path, {"run_id": "viewed"}) as w:
+        for i, (key, payload) in enumerate(loop_messages()):
+            w.write(key, payload, 1_700_000_000_000_000_000 + i * 10**8)
+    port, web = free_port(), free_port()
+    proc = start_process(saguri_argv("view", str(path), "--web", "--port", str(port),
+                                     "--web-port", str(web)), "view")
+    proc.wait_for_output("saguri view: open", timeout=60)
+    deadline, page = time.monotonic() + 60, b""
+    while time.monotonic() < deadline and b"<html" not in page.lower():
+        try:
+            page = urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=2).read()
+        except OSError:
+            time.sleep(0.1)
+    assert b"<html" in page.lower(), proc.output()[-2000:]
+    assert f"127.0.0.1%3A{port}" in proc.output()
+    proc.stop()
+
+
+def test_view_refuses_what_it_cannot_open(tmp_path):
+    bad = tmp_path / "x.txt"
+    bad.write_text("x")
+    for arg, text in ((str(bad), "expected a run file"), (str(tmp_path / "none.rrd"),
+                                                          "no such file")):
+        out = subprocess.run(saguri_argv("view", arg), capture_output=True, text=True,
+                             timeout=60, cwd=REPO)
+        assert out.returncode == 2 and text in out.stderr
