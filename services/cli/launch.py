@@ -17,6 +17,8 @@ def register(sub) -> None:
                    help="router endpoint instead of the spec's (e.g. tls/robot.local:7448)")
     p.add_argument("--ready-timeout", type=float, default=None, metavar="S",
                    help="seconds to wait for each process to be ready (default: the spec's)")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="print every process's command line (quoted for a shell)")
     p.set_defaults(func=_run)
 
 
@@ -24,4 +26,4 @@ def _run(args) -> int:
     from services.launcher import launch
 
     return launch(args.spec, only=args.only, sets=args.sets, ready_timeout=args.ready_timeout,
-                  connect=args.connect)
+                  connect=args.connect, verbose=args.verbose)

@@ -13,7 +13,8 @@ __all__ = ["LaunchError", "LaunchSpec", "Launcher", "ProcessSpec", "launch", "lo
 
 
 def launch(spec_path: str, only: list[str] = (), sets: list[str] = (),
-           ready_timeout: float | None = None, connect: str | None = None) -> int:
+           ready_timeout: float | None = None, connect: str | None = None,
+           verbose: bool = False) -> int:
     """Run a launch spec until Ctrl-C/SIGTERM (exit 0). A bad spec (``ConfigError``) or a
     process that does not start (``LaunchError``) raises, after every started process stopped."""
     spec = load_spec(spec_path, sets, only, connect)
@@ -22,7 +23,7 @@ def launch(spec_path: str, only: list[str] = (), sets: list[str] = (),
     stop = threading.Event()
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT,
                                                                       signal.SIGTERM)}
-    launcher = Launcher(spec)
+    launcher = Launcher(spec, verbose=verbose)
     try:
         launcher.start(stop)
         if not stop.is_set():

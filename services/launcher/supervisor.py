@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import queue
+import shlex
 import signal
 import subprocess
 import sys
@@ -58,10 +59,13 @@ class Running:
 
 
 class Launcher:
-    def __init__(self, spec: LaunchSpec, stable_s: float = 10.0, log_dir: Path | None = None):
+    def __init__(self, spec: LaunchSpec, stable_s: float = 10.0, log_dir: Path | None = None,
+                 verbose: bool = False):
         """``log_dir``: each process's output goes to ``<log_dir>/<name>.log`` instead of
-        this process's stdout (prefixed)."""
+        this process's stdout (prefixed). ``verbose``: print each command line (quoted, so
+        it can be pasted into a shell)."""
         self.spec = spec
+        self.verbose = verbose
         self.stable_s = stable_s  # a process up this long gets its backoff reset
         self.log_dir = log_dir
         self.procs = [Running(p) for p in spec.processes]
@@ -101,7 +105,8 @@ class Launcher:
         if out is subprocess.PIPE:
             r.reader = threading.Thread(target=self._pump, args=(r, r.popen), daemon=True)
             r.reader.start()
-        say("launch", f"started {r.spec.name} (pid {r.popen.pid}): {' '.join(r.spec.argv)}")
+        say("launch", f"started {r.spec.name} (pid {r.popen.pid})"
+            + (f": {shlex.join(r.spec.argv)}" if self.verbose else ""))
 
     @staticmethod
     def _pump(r: Running, popen: subprocess.Popen) -> None:

@@ -46,7 +46,7 @@ class InferenceService(Service):
         warm_up(p)
         self.episodes: dict[int, EpisodeBags] = {}
         self.early = EarlyMessages()  # features that overtook their episode's start
-        self.action_modality: dict[str, str] = {}
+        self.action_modality = action_map(self.params.modalities)  # until a world announces its own
         self.subscribe(keys.episode(self.robot), m.EpisodeEvent, self.on_episode)
         self.subscribe(keys.features(self.robot, "*"), m.Features, self.on_features,
                        self.known)
