@@ -149,8 +149,9 @@ def test_demo_writes_the_run_file_and_its_rrd(tmp_path, exp1_dir):
     (tmp_path / "config").mkdir()
     (tmp_path / "config" / "local.toml").write_text(
         (REPO / "deploy" / "config" / "local.toml").read_text())
-    spec = (REPO / "deploy" / "local.toml").read_text().replace("127.0.0.1:7447",
-                                                                 f"127.0.0.1:{port}")
+    spec = (REPO / "deploy" / "local.toml").read_text().replace("\nport = 7447\n",
+                                                                 f"\nport = {port}\n")
+    assert f"port = {port}" in spec  # the spec's one port argument
     (tmp_path / "spec.toml").write_text(spec)
     out = subprocess.run(saguri_argv("demo", "--world", "dataset", "--data", str(exp1_dir),
                                      "--objects", "object02,object07", "--samples", "200",

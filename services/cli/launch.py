@@ -7,8 +7,15 @@ def register(sub) -> None:
     p = sub.add_parser("launch", help="start the processes of a launch spec (deploy/*.toml)",
                        description="Start every process of a launch spec with subprocess, wait "
                        "for each to be ready (its liveliness token), stream logs with a [name] "
-                       "prefix, restart crashed ones with backoff, stop all on Ctrl-C/SIGTERM.")
+                       "prefix, restart crashed ones with backoff, stop all on Ctrl-C/SIGTERM."
+                       "\n\nexamples:\n  saguri launch deploy/local.toml\n"
+                       "  saguri launch deploy/local.toml port:=7450 robot:=arm1\n"
+                       "  saguri launch deploy/planner.toml --connect tls/robot.local:7448",
+                       formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("spec", help="launch spec, e.g. deploy/local.toml")
+    p.add_argument("assignments", nargs="*", metavar="NAME:=VALUE",
+                   help="launch arguments the spec declares in [args], e.g. port:=7450 "
+                   "robot:=arm1")
     p.add_argument("--only", action="append", default=[], metavar="NAME",
                    help="start only these processes of the spec (repeatable)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="SECTION.KEY=VAL",
@@ -24,6 +31,8 @@ def register(sub) -> None:
 
 def _run(args) -> int:
     from services.launcher import launch
+    from services.launcher.spec_args import parse_assignments
 
     return launch(args.spec, only=args.only, sets=args.sets, ready_timeout=args.ready_timeout,
-                  connect=args.connect, verbose=args.verbose)
+                  connect=args.connect, verbose=args.verbose,
+                  args=parse_assignments(args.assignments))

@@ -14,10 +14,10 @@ __all__ = ["LaunchError", "LaunchSpec", "Launcher", "ProcessSpec", "launch", "lo
 
 def launch(spec_path: str, only: list[str] = (), sets: list[str] = (),
            ready_timeout: float | None = None, connect: str | None = None,
-           verbose: bool = False) -> int:
+           verbose: bool = False, args: dict[str, str] | None = None) -> int:
     """Run a launch spec until Ctrl-C/SIGTERM (exit 0). A bad spec (``ConfigError``) or a
     process that does not start (``LaunchError``) raises, after every started process stopped."""
-    spec = load_spec(spec_path, sets, only, connect)
+    spec = load_spec(spec_path, sets, only, connect, args)
     if ready_timeout is not None:
         spec = replace(spec, ready_timeout_s=ready_timeout)
     stop = threading.Event()

@@ -29,6 +29,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from services.launcher.spec_args import substitute
 from shared.config import ConfigError, read_toml
 from shared.contract import keys
 
@@ -90,15 +91,17 @@ def _saguri(argv: list[str]) -> list[str]:
 
 
 def load_spec(path: str | Path, sets: list[str] = (), only: list[str] = (),
-              connect: str | None = None) -> LaunchSpec:
+              connect: str | None = None, args: dict[str, str] | None = None) -> LaunchSpec:
     """Parse and check a spec; ``sets`` add overrides, ``only`` selects processes by name,
-    ``connect`` replaces the spec's router endpoint."""
+    ``connect`` replaces the spec's router endpoint, ``args`` its launch arguments
+    (``spec_args``)."""
     path = Path(path)
-    raw = read_toml(path)
     where = str(path)
+    raw = substitute(read_toml(path), dict(args or {}), where)
     unknown = set(raw) - {"launch", "process"}
     if unknown:
-        raise ConfigError(f"{where}: unknown table(s) {sorted(unknown)} (expected launch, process)")
+        raise ConfigError(f"{where}: unknown table(s) {sorted(unknown)} (expected args, launch, "
+                          f"process)")
     launch = raw.get("launch", {})
     bad = set(launch) - LAUNCH_KEYS
     if bad:
