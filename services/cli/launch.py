@@ -6,8 +6,8 @@ from __future__ import annotations
 def register(sub) -> None:
     p = sub.add_parser("launch", help="start the processes of a launch spec (deploy/*.toml)",
                        description="Start every process of a launch spec with subprocess, wait "
-                       "for each to be ready (its liveliness token), stream logs with a [name] "
-                       "prefix, restart crashed ones with backoff, stop all on Ctrl-C/SIGTERM."
+                       "for each to be ready\n(its liveliness token), stream logs with a [name] "
+                       "prefix, restart crashed ones with\nbackoff, stop all on Ctrl-C/SIGTERM."
                        "\n\nexamples:\n  saguri launch deploy/local.toml\n"
                        "  saguri launch deploy/local.toml port:=7450 robot:=arm1\n"
                        "  saguri launch deploy/planner.toml --connect tls/robot.local:7448",
