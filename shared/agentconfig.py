@@ -29,23 +29,30 @@ TRAIN_FILE = "train.json"
 
 @dataclass
 class ModelConfig:
-    dir: str = ""  # directory written by `saguri train` (params.npz, codebooks.npz)
+    dir: str = ""  # a directory written by `saguri train`, "latest" or a model id (models)
     params: str = ""  # explicit ModelParams file (overrides dir/params.npz)
     codebooks: str = ""  # explicit codebooks file (overrides dir/codebooks.npz)
+
+    def directory(self) -> Path | None:
+        """The model directory ``dir`` names (``shared.models.resolve``), None if unset."""
+        from shared.models import resolve
+
+        return resolve(self.dir) if self.dir else None
 
     def params_path(self) -> Path:
         if self.params:
             return Path(self.params)
         if not self.dir:
             raise ConfigError("model.dir (or model.params): no trained model given; run "
-                              "`saguri train --out DIR` and pass --set model.dir=DIR")
-        return Path(self.dir) / PARAMS_FILE
+                              "`saguri train --out DIR` and pass --set model.dir=DIR (or "
+                              "model.dir=latest)")
+        return self.directory() / PARAMS_FILE
 
     def category_names(self, n_categories: int) -> list[str]:
         """The names of the model's C categories and of the new one (``category_names``)
         from the model directory's train.json; generic names without one."""
         meta = {}
-        path = Path(self.dir) / TRAIN_FILE if self.dir else None
+        path = self.directory() / TRAIN_FILE if self.dir else None
         if path is not None and path.is_file():
             try:
                 meta = json.loads(path.read_text())
@@ -56,24 +63,24 @@ class ModelConfig:
     def codebooks_path(self) -> Path | None:
         if self.codebooks:
             return Path(self.codebooks)
-        if self.dir and (Path(self.dir) / CODEBOOKS_FILE).is_file():
-            return Path(self.dir) / CODEBOOKS_FILE
+        if self.dir and (self.directory() / CODEBOOKS_FILE).is_file():
+            return self.directory() / CODEBOOKS_FILE
         return None
 
     def check(self, need_params: bool = True) -> None:
         """Refuse, naming the key, a model the configuration names but that is not there
         (``need_params``: a service that cannot run without the parameters)."""
-        if self.dir and not Path(self.dir).is_dir():
-            raise ConfigError(f"model.dir: {self.dir} is not a directory (write a model there "
-                              f"with `saguri train --out {self.dir}`)")
+        if self.dir and not self.directory().is_dir():
+            raise ConfigError(f"model.dir: {self.directory()} is not a directory (write a "
+                              f"model there with `saguri train --out {self.dir}`)")
         for key, value in (("model.params", self.params), ("model.codebooks", self.codebooks)):
             if value and not Path(value).is_file():
                 raise ConfigError(f"{key}: {value} not found")
         if need_params and not self.params:
             path = self.params_path()
             if not path.is_file():
-                raise ConfigError(f"model.dir: {self.dir} has no {PARAMS_FILE} (write a model "
-                                  f"there with `saguri train --out {self.dir}`)")
+                raise ConfigError(f"model.dir: {path.parent} has no {PARAMS_FILE} (write a "
+                                  f"model there with `saguri train --out {path.parent}`)")
 
 
 def category_names(train_meta: dict, n_categories: int) -> list[str]:

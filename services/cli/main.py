@@ -31,6 +31,7 @@ COMMAND_MODULES = [
     "services.cli.export",
     "services.cli.recover",
     "services.cli.view",
+    "services.cli.models",
 ]
 
 

@@ -33,9 +33,11 @@ def add_train_arguments(p) -> None:
 
 
 def _run(args) -> int:
+    from shared.models import set_latest
     from sim.training import train
 
     meta = train(args.out, WorldConfig(kind=args.world, data=args.data), args.seed,
                  args.trials, args.iters, args.chains)
+    set_latest(args.out)  # model.dir = "latest" loads it from now on
     print(json.dumps(meta, indent=2))
     return 0

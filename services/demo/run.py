@@ -39,6 +39,7 @@ class EpisodeSettings:
 def cached_model(train_settings: TrainSettings, cache: Path, retrain: bool = False) -> Path:
     """The model directory of `train_settings` under `cache`, trained first if absent."""
     from shared.agentconfig import PARAMS_FILE, WorldConfig
+    from shared.models import set_latest
     from sim.training import train
 
     t = train_settings
@@ -48,10 +49,11 @@ def cached_model(train_settings: TrainSettings, cache: Path, retrain: bool = Fal
     out = Path(cache) / f"model-{t.world}-{digest}"
     if (out / PARAMS_FILE).is_file() and (out / "train.json").is_file() and not retrain:
         print(f"demo: reusing the cached model {out}", file=sys.stderr)
-        return out
-    print(f"demo: training a model on the {t.world} world -> {out}", file=sys.stderr)
-    train(out, WorldConfig(kind=t.world, data=t.data), seed=t.seed, trials=t.trials,
-          iters=t.iters, chains=t.chains)
+    else:
+        print(f"demo: training a model on the {t.world} world -> {out}", file=sys.stderr)
+        train(out, WorldConfig(kind=t.world, data=t.data), seed=t.seed, trials=t.trials,
+              iters=t.iters, chains=t.chains)
+    set_latest(out)  # what model.dir = "latest" (deploy/config/local.toml) loads next
     return out
 
 
