@@ -29,9 +29,11 @@ of the order of work.
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections import Counter
 from collections.abc import Callable
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -73,6 +75,18 @@ def count_bags(observations, codebooks, n_objects: int) -> dict[str, np.ndarray]
     return bags
 
 
+@contextmanager
+def _stage(what: str, progress: bool):
+    """A one-step stage: a line when it starts and when it is done (a bar would sit at 0/1)."""
+    t0 = time.perf_counter()
+    if progress:
+        print(f"train: {what} ...", file=sys.stderr, flush=True)
+    yield
+    if progress:
+        print(f"train: {what}: done in {time.perf_counter() - t0:.1f} s", file=sys.stderr,
+              flush=True)
+
+
 def train(out: Path, world: WorldConfig, seed: int = 0, trials: int = 2, iters: int = 100,
           chains: int = 2, progress: bool = True) -> dict:
     """Train and save a model directory; returns the metadata written to train.json."""
@@ -94,15 +108,13 @@ def train(out: Path, world: WorldConfig, seed: int = 0, trials: int = 2, iters: 
     t_collect = time.perf_counter() - t0
     codebooks = None
     if raw_world:
-        with tqdm(total=1, desc="train: codebooks", disable=not progress) as b:
+        with _stage(f"codebooks of {len(obs)} observations", progress):
             codebooks = fit_codebooks([(o.modality, o.data) for _, o in obs], seed=seed)
-            b.update()
     mods = list(dict.fromkeys(w.action_modality[a] for a in w.actions))
     bags = count_bags(obs, codebooks, len(ids))
-    with tqdm(total=1, desc="train: MHDP", disable=not progress) as b:
+    with _stage(f"MHDP, {chains} chain(s) x {iters} sweeps over {len(ids)} objects", progress):
         model = MHDP(n_iter=iters, n_burnin=iters // 2, n_chains=chains,
                      random_state=seed).fit({m: bags[m] for m in mods})
-        b.update()
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model.params_.save(out / PARAMS_FILE)

@@ -69,3 +69,14 @@ def test_saguri_models_lists_them(registry):
     empty = subprocess.run(saguri_argv("models"), capture_output=True, text=True, cwd=REPO,
                            timeout=60, env={**os.environ, "SAGURI_MODELS": str(registry / "x")})
     assert empty.returncode == 1 and "no trained model" in empty.stderr
+
+
+def test_training_stages_say_what_they_do(tmp_path, capsys, exp1_dir):
+    from shared.agentconfig import WorldConfig
+    from sim.training import train
+
+    train(tmp_path / "m", WorldConfig(kind="dataset", data=str(exp1_dir)), iters=4, chains=1)
+    err = capsys.readouterr().err
+    assert "train: MHDP, 1 chain(s) x 4 sweeps over 17 objects ..." in err
+    assert "train: MHDP, 1 chain(s) x 4 sweeps over 17 objects: done in" in err
+    assert "0/1" not in err  # no one-step bar sitting at 0/1
