@@ -10,9 +10,10 @@ means the command ran and its outcome is negative; anything else is a bug (trace
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
-from shared.errors import EXIT_ERROR, ArgumentParser, run_reporting
+from shared.errors import EXIT_ERROR, EXIT_OK, ArgumentParser, run_reporting
 
 COMMAND_MODULES = [
     "services.cli.bench",
@@ -53,7 +54,11 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return EXIT_ERROR
-    return run_reporting(lambda: args.func(args))
+    try:
+        return run_reporting(lambda: args.func(args))
+    except BrokenPipeError:  # e.g. `saguri echo belief | head -1`: the reader has had enough
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
 
 
 if __name__ == "__main__":
