@@ -19,15 +19,18 @@ def on_contract(key: str) -> bool:
     return True
 
 
-def publish_run(bus, records, speed: float = 1.0, progress: bool = True) -> dict:
-    """Publish each record's original bytes on its key, paced by its receive time."""
+def publish_run(bus, records, speed: float = 1.0, progress: bool = True,
+                total: int | None = None) -> dict:
+    """Publish each record's original bytes on its key, paced by its receive time
+    (``total``: how many records there are, for the progress bar)."""
     from tqdm import tqdm
 
     if speed < 0:
         raise UsageError(f"--speed: expected a pace factor >= 0, got {speed}")
     sent = skipped = 0
     t0_rec = t0 = None
-    for r in tqdm(records, desc="replay", unit="msg", disable=not progress, file=sys.stderr):
+    for r in tqdm(records, desc="replay", unit="msg", total=total, disable=not progress,
+                  file=sys.stderr):
         if not on_contract(r.key):
             skipped += 1
             continue
@@ -50,8 +53,12 @@ def replay_on_bus(reader, bus_cfg, key_exprs: list[str] | None, wait_s: float,
     ``unmatched``: the keys nobody subscribed to in time."""
     from shared.bus.zbus import ZenohBus
 
-    run_keys = {r.key for r in reader.records(key_exprs) if on_contract(r.key)}
+    run_keys, total = set(), 0
+    for r in reader.records(key_exprs):
+        total += 1
+        if on_contract(r.key):
+            run_keys.add(r.key)
     with ZenohBus.open(bus_cfg) as bus:
         unmatched = bus.wait_matching(sorted(run_keys), wait_s)
-        out = publish_run(bus, reader.records(key_exprs), speed)
+        out = publish_run(bus, reader.records(key_exprs), speed, total=total)
     return {**out, "unmatched": sorted(unmatched)}
