@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
 from shared.errors import SaguriError
-from shared.limits import POSITIVE_SECONDS, QUEUE_SIZE, Limit
+from shared.limits import POSITIVE_SECONDS, QUEUE_SIZE, SHARE, Limit
 
 # Every section some service reads (a test keeps it equal to the services' configurations).
 SECTIONS = ("bus", "model", "world", "episode", "inference", "planner", "recorder", "viewer")
@@ -46,6 +46,14 @@ class BusConfig:
     query_timeout_s: Annotated[float, POSITIVE_SECONDS] = 5.0  # default timeout of every query
     heartbeat_s: Annotated[float, POSITIVE_SECONDS] = 1.0  # status publication period
     queue_size: Annotated[int, QUEUE_SIZE] = 1024  # bounded inbox (callbacks only enqueue)
+    # Remote queries wait apart from the live messages, at most this many and this many
+    # seconds of estimated work; beyond, a query is refused "busy" at once.
+    query_queue: Annotated[int, QUEUE_SIZE] = 64
+    query_backlog_s: Annotated[float, POSITIVE_SECONDS] = 0.5
+    # a query estimated to take longer is refused (too_large)
+    max_query_s: Annotated[float, POSITIVE_SECONDS] = 0.5
+    # While live messages flow, queries may delay them by about this share of their interval.
+    query_live_delay: Annotated[float, SHARE] = 0.1
     max_payload_kb: dict[str, int] = field(default_factory=dict)  # key kind -> largest
     # payload accepted, KiB (defaults: the README's key table)
     # A plain (unencrypted, unauthenticated) listener on a non-loopback address -- a zenoh

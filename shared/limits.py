@@ -57,6 +57,7 @@ COUNT_OR_OFF = Limit(0, None, off=-1)
 QUEUE_SIZE = Limit(1, None, why_low="a bounded inbox holds at least one message")
 POSITIVE_SECONDS = Limit(0, None, low_inclusive=False)
 SECONDS = Limit(0, None)
+SHARE = Limit(0, 1, low_inclusive=False)  # a fraction of something, above 0
 
 Policy = Literal["greedy", "lazy_greedy", "random", "cost_aware"]
 POLICIES: tuple[str, ...] = get_args(Policy)

@@ -108,11 +108,20 @@ def test_shipped_specs_pass_their_preflight(model_dir, exp1_dir):
 
     world = [f"model.dir={model_dir}", 'world.kind="dataset"', 'world.split="test"',
              f"world.data={exp1_dir}"]
-    for name in ("local", "robot", "planner"):
+    for name in ("local", "robot", "planner", "planner-replicas"):
         preflight(load_spec(REPO / "deploy" / f"{name}.toml", world))
     bad = load_spec(REPO / "deploy" / "local.toml", [*world, 'planner.policy="psychic"'])
     with pytest.raises(LaunchError, match="^features: planner.policy: expected one of"):
         preflight(bad)
+
+
+def test_the_replicas_spec_runs_two_planners_under_their_own_names():
+    spec = load_spec(REPO / "deploy" / "planner-replicas.toml")
+    assert [(p.name, p.service) for p in spec.processes] == [("planner_a", "planner"),
+                                                              ("planner_b", "planner")]
+    for p in spec.processes:  # each its own liveliness instance, the same TLS configuration
+        assert p.argv[p.argv.index("--instance") + 1] == p.name
+        assert p.argv[p.argv.index("--config") + 1].endswith("deploy/config/planner-host.toml")
 
 
 def test_shipped_configs_have_only_known_sections():

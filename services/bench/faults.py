@@ -16,6 +16,14 @@ queries answered ok during the fuzzing, the episode after it, and what each serv
 stream, restarted on the same run id, stopped, `saguri recover`ed (``services.bench.
 fault_recorder``): runs the plain `mcap` reader reads, runs overwritten, messages lost per kill
 against the open chunk (bytes <= chunk size + one message, age <= flush_s + the loop's tick).
+
+--flood: plan queries at --factor (10) x the planner's capacity beside live episodes for
+--seconds (60) (``services.bench.flood``): live decisions against their unflooded rate, every
+query answered or refused busy within its timeout, the recovery after.
+
+--planner-kills N: --queries (2000) plan queries at --query-rate (4/s) while the planner is
+SIGKILLed N times, with each of --replicas (1 and 2) planner replicas
+(``services.bench.planner_kills``): queries answered, refused, lost.
 """
 
 from __future__ import annotations
@@ -27,7 +35,8 @@ import time
 from pathlib import Path
 
 HELP = ("fault tolerance: fuzzed payloads on every key and query of a running stack (--fuzz), "
-        "recorder kills (--recorder-kills)")
+        "recorder kills (--recorder-kills), a query flood (--flood), planner kills "
+        "(--planner-kills)")
 ROBOT = "fuzz_bot"
 SERVICES = ("features", "inference", "planner", "simdriver", "recorder", "viewer")
 TLS_KINDS = {"decision", "status", "model"}  # what deploy/zenoh/router-tls.json5 lets a
@@ -45,6 +54,17 @@ def add_arguments(p) -> None:
     p.add_argument("--chunk-kb", type=int, default=64, help="recorder kills: recorder.chunk_kb")
     p.add_argument("--flush-s", type=float, default=0.2, help="recorder kills: recorder.flush_s")
     p.add_argument("--keep", metavar="DIR", help="recorder kills: keep the runs and logs in DIR")
+    p.add_argument("--flood", action="store_true",
+                   help="plan queries at --factor x the planner's capacity for --seconds")
+    p.add_argument("--factor", type=float, default=10.0, help="flood: x the capacity")
+    p.add_argument("--seconds", type=float, default=60.0, help="flood: how long")
+    p.add_argument("--query-timeout", type=float, default=None,
+                   help="seconds each query waits (default: 5 for --flood, 10 for kills)")
+    p.add_argument("--planner-kills", type=int, default=0, metavar="N",
+                   help="plan queries while the planner is SIGKILLed N times (e.g. 5)")
+    p.add_argument("--replicas", default="1,2", help="planner kills: replicas to try, e.g. 1,2")
+    p.add_argument("--queries", type=int, default=2000, help="planner kills: queries sent")
+    p.add_argument("--query-rate", type=float, default=4.0, help="planner kills: queries/s")
     p.add_argument("--transport", choices=("tcp", "tls", "both"), default="both")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=400.0, help="payloads sent per second")
@@ -257,6 +277,8 @@ def run(args) -> int:
 
         out["recorder_kills"] = run_kills(args)
         print_kills(out["recorder_kills"])
+    if args.flood or args.planner_kills:
+        out |= _overload(args)
     code, fuzz = 0, args.fuzz if args.fuzz is not None else (0 if out else 10_000)
     if fuzz:
         code, out["fuzz"] = run_fuzz(args, fuzz)
@@ -266,7 +288,8 @@ def run(args) -> int:
     return code
 
 
-def run_fuzz(args, n: int) -> tuple[int, list[dict]]:
+def _stack_inputs(args) -> tuple[Path, Path, Path]:
+    """A temp dir, the experiment-1 data, and the model (--model, else trained once there)."""
     from shared.data.dataset import default_data_dir
 
     tmp = Path(tempfile.mkdtemp(prefix="saguri-faults-"))
@@ -278,9 +301,40 @@ def run_fuzz(args, n: int) -> tuple[int, list[dict]]:
 
         train(model, WorldConfig(kind="dataset", data=str(data)), seed=0, iters=60, chains=1,
               progress=False)
+    return tmp, data, model
+
+
+def run_fuzz(args, n: int) -> tuple[int, list[dict]]:
+    tmp, data, model = _stack_inputs(args)
     results = []
     for transport in (("tcp", "tls") if args.transport == "both" else (args.transport,)):
         r = fuzz_stack(tmp / transport, model, data, n, args.seed, transport, args.rate)
         results.append(_summary(r))
         print(json.dumps(results[-1], indent=2), flush=True)
     return (0 if all(r["service_exits"] == 0 for r in results) else 1), results
+
+
+def _overload(args) -> dict:
+    """--flood and --planner-kills, each with the load averages before and after."""
+    from services.bench.flood import flood
+    from services.bench.load import load_average
+    from services.bench.planner_kills import planner_kills
+
+    tmp, data, model = _stack_inputs(args)
+    out: dict = {}
+
+    def measured(run) -> dict:
+        before = load_average()
+        r = {"load_before": before} | run() | {"load_after": load_average()}
+        print(json.dumps(r, indent=2), flush=True)
+        return r
+
+    if args.flood:
+        out["flood"] = measured(lambda: flood(tmp / "flood", model, data, args.factor,
+                                              args.seconds, args.query_timeout or 5.0))
+    if args.planner_kills:
+        out["planner_kills"] = [measured(lambda n=n: planner_kills(
+            tmp / f"kills{n}", model, data, n, args.queries, args.query_rate,
+            args.planner_kills, args.query_timeout or 10.0))
+            for n in (int(x) for x in args.replicas.split(","))]
+    return out

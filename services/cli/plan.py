@@ -4,8 +4,11 @@
 
 Each ``--bag MODALITY=COUNTS`` is a comma-separated row of counts or a CSV file holding one
 row. Prints the next action, the IG table with standard errors and the expected remaining
-divergence (``--json``: the reply as JSON). If no planner answers within ``--timeout`` or the
-planner refuses the query: one ``saguri: error:`` line saying why, exit code 2.
+divergence (``--json``: the reply as JSON). While no planner answers, or the one that does
+is busy, it asks again until ``--timeout``: a planner replica that dies before replying is
+replaced by a live one. If none answers within ``--timeout`` or the planner refuses the query
+(``busy``: it cannot answer in time; try again later): one ``saguri: error:`` line saying
+why, exit code 2.
 """
 
 from __future__ import annotations

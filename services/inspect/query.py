@@ -34,10 +34,13 @@ def resolve_robot(bus, service: str, given: str | None) -> str:
 
 def ask_plan(bus, robot: str, observation: dict[str, np.ndarray], timeout: float,
              policy: str = "greedy", seed: int = 0, step: int = 1,
-             candidates: list[str] | None = None, n_samples: int | None = None) -> m.PlanReply:
+             candidates: list[str] | None = None, n_samples: int | None = None,
+             retry: bool = True) -> m.PlanReply:
+    """``retry``: ask again while no planner answers or it is busy (another replica takes
+    over from one that died), until ``timeout``."""
     q = m.PlanQuery(header=m.header(robot, SOURCE, 0, step), observation=observation,
                     policy=policy, candidates=candidates, seed=seed, n_samples=n_samples)
-    return request(bus, keys.plan(robot), q, m.PlanReply, timeout)
+    return request(bus, keys.plan(robot), q, m.PlanReply, timeout, retry=retry)
 
 
 def ask_posterior(bus, robot: str, observation: dict[str, np.ndarray] | None, timeout: float,

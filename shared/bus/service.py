@@ -1,9 +1,12 @@
 """The service skeleton: every bus process is a ``Service`` subclass.
 
-Zenoh callbacks only put (key, payload) or the query on a bounded inbox; ``run`` opens the
+Zenoh callbacks only put (key, payload) on a bounded inbox, or a query on the bounded query
+queue (``shared.bus.admission``: refused ``busy`` at once when full); ``run`` opens the
 session (context manager), calls ``setup`` (declare subscriptions/queryables), declares the
 liveliness token ``alive/<service>/<instance>`` once ready, then loops: decode + validate
-each inbox item and call its handler, call ``tick``, publish the heartbeat ``Status``.
+each inbox item and call its handler, and only when no live message waits, one query; call
+``tick``, publish the heartbeat ``Status``. So the live loop never waits behind queued
+queries, at most behind the one being computed (``bus.max_query_s``).
 SIGINT/SIGTERM end the loop; the token, declarations and session are released; exit code 0.
 
 The hooks a service uses: ``subscribe`` (typed, validated messages), ``serve`` (queries, one
@@ -27,6 +30,7 @@ from shared.bus.base import Bus, Handle
 from shared.bus.client import request
 from shared.bus.faults import FaultLog
 from shared.bus.process import install_signals, open_bus, versions
+from shared.bus.queries import QueryServing, query_queue
 from shared.bus.zconfig import instance_name
 from shared.config import ConfigError, ServiceConfig
 from shared.contract import ContractError, Known, decode, encode, keys
@@ -37,7 +41,7 @@ log = logging.getLogger("saguri.service")
 _WAKE = object()
 
 
-class Service:
+class Service(QueryServing):
     name: ClassVar[str] = ""  # the <service> key chunk, e.g. "planner"
     config_class: ClassVar[type] = ServiceConfig
     tick_s: ClassVar[float] = 0.05  # upper bound between two ``tick`` calls
@@ -63,6 +67,7 @@ class Service:
         except keys.KeyExprError as e:
             raise ConfigError(f"bus.max_payload_kb.{e.field}: {e.detail}") from None
         self.faults = FaultLog(log, self.counters)
+        self.queries = query_queue(cfg.bus)
         self._stop = threading.Event()
         self._t0 = time.monotonic()
 
@@ -123,17 +128,6 @@ class Service:
         self._handles.append(handle)
         return handle
 
-    def serve(self, key: str, query_type: type[m.Message], reply_type: type[m._Reply],
-              handler: Callable[[Any], m._Reply],
-              known: Known | Callable[[], Known | None] | None = None,
-              record: bool = False) -> None:
-        """``handler(query) -> reply`` runs on the loop. Every query gets exactly one reply:
-        the handler's, or an error reply (bad input names the field; a handler exception is
-        an ``internal`` error); then it is dropped. The service keeps serving. ``record``:
-        each query and its reply are also published as a ``ServedQuery`` (``keys.served``)."""
-        entry = (query_type, reply_type, handler, known, keys.parse(key).kind if record else "")
-        self.own(self.bus.serve(key, lambda q: self._enqueue(("query", q, entry))))
-
     def publish(self, key: str, msg: m.Message) -> None:
         """Publish ``msg`` on ``key``; stamps the header's per-key ``seq`` and ``stamp_ns``."""
         msg.header.seq = self._seq[key]
@@ -151,10 +145,13 @@ class Service:
 
     def stop(self) -> None:
         self._stop.set()
+        self._wake()
+
+    def _wake(self) -> None:
         try:
             self.inbox.put_nowait(_WAKE)
         except queue.Full:
-            pass
+            pass  # the loop has work anyway
 
     @property
     def stopping(self) -> bool:
@@ -170,6 +167,8 @@ class Service:
         if item is _WAKE:
             return
         kind, key = item[0], item[1] if item[0] != "query" else item[1].key
+        if kind != "query":
+            self.queries.live()
         try:
             if kind == "too_large":
                 raise ContractError("", f"payload of {item[2]} bytes exceeds the "
@@ -202,41 +201,6 @@ class Service:
         self.counters[f"received.{keys.kind_of(key)}"] += 1
         self._run_handler(handler, key, msg, key)
 
-    def _on_query(self, query, entry) -> None:
-        query_type, reply_type, handler, known, served = entry
-        msg = None
-        try:
-            try:
-                msg = decode(query.payload, query_type, self._known(known),
-                             self._limit(query.key))
-                self._check_robot(msg)
-                hdr = msg.header
-                reply = handler(msg)
-                if not isinstance(reply, reply_type):
-                    raise TypeError(f"handler returned {type(reply).__name__}, "
-                                    f"not {reply_type.__name__}")
-                reply.header = self.header(hdr.episode, hdr.step)
-                payload = encode(reply)
-                self.counters["queries_ok"] += 1
-            except ContractError as e:
-                self.faults.note("queries_rejected", query.key, e.code, str(e))
-                reply = reply_type(header=self.header(), error=m.ErrorInfo(
-                    code=e.code, field=e.field, message=str(e)))
-                payload = encode(reply)
-            except Exception as e:  # noqa: BLE001 - a handler bug: an internal error reply
-                self.faults.note("queries_failed", query.key, type(e).__name__,
-                                 f"query handler failed: {type(e).__name__}: {e}", e)
-                reply = reply_type(header=self.header(), error=m.ErrorInfo(
-                    code="internal", message=f"{type(e).__name__}: {e}"))
-                payload = encode(reply)
-            query.reply(payload)
-        finally:
-            query.drop()  # whatever happened (else its caller waits for the timeout)
-        if served:
-            self.publish(keys.served(self.robot, served), m.ServedQuery(
-                header=self.header(reply.header.episode, reply.header.step), kind=served,
-                reply=reply, query=msg, client=msg.header.source if msg else ""))
-
     def _limit(self, key: str) -> int:
         return self.limits.get(keys.kind_of(key), keys.OFF_CONTRACT_KB * 1024)
 
@@ -255,16 +219,27 @@ class Service:
     def heartbeat(self) -> None:
         self.publish(keys.status(self.robot, self.name), m.Status(
             header=self.header(), service=self.name, instance=self.instance, state=self.state,
-            uptime_s=time.monotonic() - self._t0, counters=dict(self.counters),
+            uptime_s=time.monotonic() - self._t0,
+            counters=dict(self.counters) | self.queries.snapshot(),
             versions=versions(), model_id=self.model_id))
 
     def process(self, timeout: float = 0.0) -> bool:
-        """Handle one inbox item (waiting up to ``timeout``); False if there was none."""
+        """Handle one live message or, if none waits, one query; else wait up to ``timeout``
+        for a message. False if there was nothing to do."""
         try:
-            item = self.inbox.get(timeout=timeout) if timeout > 0 else self.inbox.get_nowait()
+            item = self.inbox.get_nowait()
         except queue.Empty:
-            return False
-        self._handle(item)
+            if self._serve_query():
+                return True
+            pause = self.queries.wait_s()  # a query waits for the pause after the last one
+            wait = min(timeout, pause) if pause > 0 else timeout
+            try:
+                item = self.inbox.get(timeout=wait) if wait > 0 else None
+            except queue.Empty:
+                item = None
+            if item is None:
+                return False
+        self._handle(item)  # _WAKE (a query came): the next call serves it, after live ones
         return True
 
     def drain(self) -> int:
@@ -309,5 +284,6 @@ class Service:
             for h in self._handles:
                 h.undeclare()
             self._handles.clear()
+            self._refuse_waiting()
             self.teardown()
             log.info("%s stopped", self.source)

@@ -150,13 +150,20 @@ class ZenohBus:
             opts = {"priority": put_options(key)["priority"]}
         except keys.KeyExprError:
             pass
-        replies = self.session.get(key, payload=payload, timeout=timeout, **opts)
+        # One server per query: of several replicas serving the key, zenoh routes it to one
+        # (BEST_MATCHING; ALL would compute it on every replica), and its reply is delivered
+        # as it comes (NONE: nothing is held back to consolidate replicas' replies).
+        replies = self.session.get(key, payload=payload, timeout=timeout,
+                                   target=zenoh.QueryTarget.BEST_MATCHING,
+                                   consolidation=zenoh.ConsolidationMode.NONE, **opts)
         out, errors = [], []
         for reply in replies:
             if reply.ok is not None:
                 out.append(reply.ok.payload.to_bytes())
             else:
-                errors.append(reply.err.payload.to_bytes().decode("utf-8", "replace"))
+                text = reply.err.payload.to_bytes().decode("utf-8", "replace")
+                if text != "Timeout":  # zenoh's own note that the timeout passed
+                    errors.append(text)
         if out:
             return out
         elapsed = time.monotonic() - t0

@@ -22,7 +22,8 @@ from shared.contract.keys import chunk
 from shared.contract.model_check import check_model_reply
 from shared.limits import N_SAMPLES, PARTICLES
 
-SCHEMA_VERSION = 2  # 2: category names (beliefs, decisions, replies), ModelReply.vocab
+SCHEMA_VERSION = 3  # 2: category names (beliefs, decisions, replies), ModelReply.vocab;
+# 3: queries carry their client's timeout_s
 
 
 class Header(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
@@ -72,7 +73,7 @@ class Gain(msgspec.Struct, array_like=True, forbid_unknown_fields=True):
 
 class ErrorInfo(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     # bad_request | unknown_name | too_large | model_mismatch | unsupported_schema |
-    # wrong_robot | unavailable | internal
+    # wrong_robot | unavailable | busy (cannot answer within the query's timeout) | internal
     code: str
     field: str = ""
     message: str
@@ -232,7 +233,19 @@ class _Reply(Message):
         return self.error is None
 
 
-class PlanQuery(Message, tag="plan_query"):
+class _Query(Message):
+    """Queries may say how long their client waits: a server that cannot answer within it
+    replies ``busy`` at once, and one whose time has passed drops it uncomputed. None: the
+    server's ``bus.query_timeout_s``."""
+
+    timeout_s: float | None = None
+
+    def __post_init__(self):
+        if self.timeout_s is not None and v.number("timeout_s", self.timeout_s) <= 0:
+            raise ContractError("timeout_s", f"must be > 0 seconds, got {self.timeout_s}")
+
+
+class PlanQuery(_Query, tag="plan_query"):
     """Ask for the next action given bags of features per observed modality OR a belief."""
 
     observation: dict[str, np.ndarray] | None = None  # modality -> (V_m,) counts
@@ -246,6 +259,7 @@ class PlanQuery(Message, tag="plan_query"):
     MODALITY_FIELDS = ("observation", "belief.observed")
 
     def __post_init__(self):
+        super().__post_init__()
         if (self.observation is None) == (self.belief is None):
             raise ContractError("observation", "give exactly one of observation or belief")
         if self.observation is not None:
@@ -277,13 +291,14 @@ class PlanReply(_Reply, tag="plan_reply"):
             raise ContractError("remaining", "required in a successful reply")
 
 
-class PosteriorQuery(Message, tag="posterior_query"):
+class PosteriorQuery(_Query, tag="posterior_query"):
     observation: dict[str, np.ndarray] | None = None  # None: the current episode's belief
     seed: int = 0
     n_samples: int | None = None
     MODALITY_FIELDS = ("observation",)
 
     def __post_init__(self):
+        super().__post_init__()
         if self.observation is not None:
             self.observation = _bags("observation", self.observation)
         v.non_negative_int("seed", self.seed)
@@ -303,7 +318,7 @@ class PosteriorReply(_Reply, tag="posterior_reply"):
             _categories("categories", self.categories, self.belief.posterior.shape[0])
 
 
-class ModelQuery(Message, tag="model_query"):
+class ModelQuery(_Query, tag="model_query"):
     model_id: str | None = None  # None: whatever model the server holds
 
 

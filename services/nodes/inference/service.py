@@ -51,7 +51,7 @@ class InferenceService(Service):
         self.subscribe(keys.features(self.robot, "*"), m.Features, self.on_features,
                        self.known)
         self.serve(keys.posterior(self.robot), m.PosteriorQuery, m.PosteriorReply,
-                   self.on_posterior, self.known, record=True)
+                   self.on_posterior, self.known, cost=self.posterior_cost, record=True)
         self.serve(keys.model(self.robot), m.ModelQuery, m.ModelReply, self.on_model)
 
     # -- the loop ------------------------------------------------------------------------------
@@ -96,6 +96,13 @@ class InferenceService(Service):
                 model_id=self.model_id, object_id=bags.object_id, categories=self.categories))
 
     # -- queries -------------------------------------------------------------------------------
+    def posterior_cost(self, q: m.PosteriorQuery) -> tuple[float, str]:
+        """Work units of a posterior query (for the skeleton's estimates): recognition costs
+        O(K) sweeps in its K samples; the current episode's belief costs nothing to send."""
+        if q.observation is None:
+            return 0.05, ""
+        return 0.2 + (q.n_samples or self.cfg.inference.n_samples) / 1000, "n_samples"
+
     def on_posterior(self, q: m.PosteriorQuery) -> m.PosteriorReply:
         if q.observation is None:
             live = [b for b in self.episodes.values() if b.belief is not None]

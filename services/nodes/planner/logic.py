@@ -14,11 +14,14 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import numpy as np
+
 from shared.contract import ContractError
 from shared.contract import messages as m
 from shared.contract.convert import to_belief
 from shared.limits import POLICIES
 from shared.model.agent import AgentDecision, EpisodeAgent, PlannerSettings
+from shared.model.infogain import MAX_PARTICLES as MAX_IG_PARTICLES
 from shared.model.infogain import GainEstimate
 
 
@@ -30,6 +33,27 @@ def gain(g: GainEstimate | None) -> m.Gain:
 
 def gains_by_action(d: AgentDecision) -> dict[str, m.Gain]:
     return {a: m.Gain(float(g.value), float(g.stderr)) for a, g in d.action_gains.items()}
+
+
+def plan_cost(q: m.PlanQuery, settings: PlannerSettings) -> tuple[float, str]:
+    """A plan query's work in units (about one K = 1000 belief query each), and the field
+    setting it. Information gain costs O(K^2 V) in the K particles it averages over (the
+    belief's, or the K posterior samples recognised from the bags), at most
+    ``infogain.MAX_PARTICLES`` of them; recognising bags costs O(K) sweeps, a belief's
+    subsample O(K); plus a fixed part. (The weights fit the times measured at K = 100 to
+    20,000.) The skeleton learns the seconds per unit from the queries it answers."""
+    if q.belief is not None:
+        k, field, per_k = q.belief.particles.shape[0], "belief.particles", 0.02
+    else:
+        k, field, per_k = q.n_samples or settings.n_samples, "n_samples", 0.2
+    return 0.2 + (min(k, MAX_IG_PARTICLES) / 1000) ** 2 + per_k * k / 1000, field
+
+
+def calibration_query(params, settings: PlannerSettings, header: m.Header) -> m.PlanQuery:
+    """A query of the planner's own size (K particles, nothing observed) to time at start."""
+    k = settings.n_samples
+    return m.PlanQuery(header=header, belief=m.BeliefState(
+        observed=[], posterior=params.beta, particles=np.tile(params.beta, (k, 1))))
 
 
 class LiveEpisode:

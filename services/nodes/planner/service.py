@@ -9,7 +9,14 @@ from __future__ import annotations
 import logging
 import time
 
-from services.nodes.planner.logic import LiveEpisode, answer, gain, gains_by_action
+from services.nodes.planner.logic import (
+    LiveEpisode,
+    answer,
+    calibration_query,
+    gain,
+    gains_by_action,
+    plan_cost,
+)
 from shared.agentconfig import AgentConfig, category_names, planner_limits
 from shared.bus.base import QueryError
 from shared.bus.early import EarlyMessages
@@ -47,10 +54,23 @@ class PlannerService(Service):
         self.subscribe(keys.episode(self.robot), m.EpisodeEvent, self.on_episode)
         self.subscribe(keys.belief(self.robot), m.BeliefMsg, self.on_belief,
                        lambda: self.known)
-        self.serve(keys.plan(self.robot), m.PlanQuery, m.PlanReply, self.on_plan,
-                   lambda: self.known, record=True)
         warm_up(self.params, gains=True)
+        self._calibrate()
+        self.serve(keys.plan(self.robot), m.PlanQuery, m.PlanReply, self.on_plan,
+                   lambda: self.known, cost=lambda q: plan_cost(q, self.settings),
+                   record=True)
         log.info("model %s, policy %s", self.model_id, pc.policy)
+
+    def _calibrate(self) -> None:
+        """Time one query of the planner's own size: the first remote queries are then judged
+        by a measured cost (the estimates follow every query answered after)."""
+        q = calibration_query(self.params, self.settings, self.header())
+        t0 = time.perf_counter()
+        answer(self.params, q, self.settings, self.action_modality, self.action_duration)
+        seconds = time.perf_counter() - t0
+        self.queries.finished(keys.plan(self.robot), plan_cost(q, self.settings)[0], seconds)
+        log.info("a plan query of K = %d particles takes %.0f ms here",
+                 self.settings.n_samples, seconds * 1e3)
 
     def _load_model(self):
         if self.cfg.planner.model_from_file(self.cfg.model):
