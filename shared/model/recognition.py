@@ -262,7 +262,7 @@ def recognize(params: ModelParams, observation: Mapping[str, np.ndarray], n_samp
     paper's data (the model of ``saguri experiment exp1 --seed 0``), two seeds' posteriors
     with every modality observed differ by KL 0.042 on average (up to 1.27) with one chain of
     1000, by 0.0095 (up to 0.086) with 8 chains of 125 after 10 burn-in sweeps each (3 % more
-    sweeps; tests/test_recognition.py)."""
+    sweeps; tests/model/test_recognition.py)."""
     for name, v, low in (("n_samples", n_samples, 1), ("n_burnin", n_burnin, 0),
                          ("thin", thin, 1), ("seed", seed, 0), ("n_chains", n_chains, 1)):
         if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < low:

@@ -10,7 +10,7 @@ import pytest
 from shared.contract import keys
 from shared.contract.messages import MESSAGE_TYPES
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[2] / "README.md"
 BEGIN, END = "<!-- keys:begin -->", "<!-- keys:end -->"
 
 

@@ -14,7 +14,7 @@ import pytest
 from agent_fixtures import agent_sets, launch_agent
 
 pytestmark = pytest.mark.integration
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 ROBOT = "remote_bot"
 
 

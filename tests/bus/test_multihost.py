@@ -18,7 +18,7 @@ import pytest
 from agent_fixtures import agent_sets, compare, reference_decisions, write_spec
 
 pytestmark = [pytest.mark.integration, pytest.mark.netns]
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 ROBOT = "netns_bot"
 OBJECTS = ("object04", "object13")
 

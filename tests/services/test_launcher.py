@@ -16,7 +16,7 @@ from bus_fixtures import free_port, saguri_argv
 from services.launcher import load_spec
 from shared.config import ConfigError
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SPEC = """
 [launch]
 robot = "lt_bot"
