@@ -13,8 +13,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[2]
-DEFAULT_SPEC = REPO / "deploy" / "local.toml"
+from services.launcher.spec import BUILT_IN
+
+DEFAULT_SPEC = BUILT_IN / "local.toml"  # shipped in the package (deploy/local.toml links it)
 
 
 @dataclass(frozen=True)

@@ -90,14 +90,31 @@ def _saguri(argv: list[str]) -> list[str]:
     return argv
 
 
+BUILT_IN = Path(__file__).with_name("specs")  # shipped in the package: local, robot, planner
+
+
+def find_spec(name: str | Path) -> Path:
+    """A spec file as given, else a built-in spec by name (``local``, ``robot``, ``planner``),
+    so an installed package needs no checkout."""
+    path = Path(name)
+    if path.is_file():
+        return path
+    built_in = BUILT_IN / f"{path.name}.toml"
+    if path.name == str(name) and path.suffix == "" and built_in.is_file():
+        return built_in
+    names = ", ".join(sorted(p.stem for p in BUILT_IN.glob("*.toml")))
+    raise ConfigError(f"launch spec {name}: no such file, and not a built-in spec ({names})")
+
+
 def load_spec(path: str | Path, sets: list[str] = (), only: list[str] = (),
               connect: str | None = None, args: dict[str, str] | None = None) -> LaunchSpec:
     """Parse and check a spec; ``sets`` add overrides, ``only`` selects processes by name,
     ``connect`` replaces the spec's router endpoint, ``args`` its launch arguments
     (``spec_args``)."""
-    path = Path(path)
+    path = find_spec(path)
     where = str(path)
-    raw = substitute(read_toml(path), dict(args or {}), where)
+    raw = substitute(read_toml(path), dict(args or {}), where,
+                     {"spec_dir": str(path.resolve().parent)})
     unknown = set(raw) - {"launch", "process"}
     if unknown:
         raise ConfigError(f"{where}: unknown table(s) {sorted(unknown)} (expected args, launch, "

@@ -9,6 +9,9 @@ overrides them, e.g. one ``port`` for the router's listener and every client's e
     [launch]
     robot = "$(var robot)"
     connect = "tcp/127.0.0.1:$(var port)"
+
+``$(var spec_dir)`` is the directory of the spec itself (its symlinks resolved), for files
+shipped beside it (``$(var spec_dir)/zenoh/router-tls.json5``).
 """
 
 from __future__ import annotations
@@ -35,7 +38,11 @@ def parse_assignments(items) -> dict[str, str]:
     return out
 
 
-def substitute(raw: dict, given: dict[str, str], where: str) -> dict:
+BUILTIN = ("spec_dir",)
+
+
+def substitute(raw: dict, given: dict[str, str], where: str,
+               builtins: dict[str, str] | None = None) -> dict:
     """``raw`` (a parsed spec) without its ``[args]`` table, every ``$(var NAME)`` replaced by
     the given value or the declared default; an argument the spec does not declare, or a
     ``$(var NAME)`` it does not declare, is a ``ConfigError`` naming it."""
@@ -46,12 +53,16 @@ def substitute(raw: dict, given: dict[str, str], where: str) -> dict:
         if not _NAME.match(name) or isinstance(value, dict | list):
             raise ConfigError(f"{where}: args.{name}: a launch argument is a lowercase name "
                               f"with a string, number or boolean default")
+    reserved = sorted((set(declared) | set(given)) & set(BUILTIN))
+    if reserved:
+        raise ConfigError(f"{where}: launch argument(s) {', '.join(reserved)} are set by the "
+                          f"launcher, not by the spec or the command line")
     unknown = sorted(set(given) - set(declared))
     if unknown:
         raise ConfigError(f"{where}: unknown launch argument(s) {', '.join(unknown)} (this "
                           f"spec takes: {', '.join(sorted(declared)) or 'none'})")
     values = {k: str(v).lower() if isinstance(v, bool) else str(v)
-              for k, v in declared.items()} | dict(given)
+              for k, v in declared.items()} | dict(given) | dict(builtins or {})
 
     def fill(node, at: str):
         if isinstance(node, str):
