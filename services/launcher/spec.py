@@ -97,13 +97,13 @@ def find_spec(name: str | Path) -> Path:
     """A spec file as given, else a built-in spec by name (``local``, ``robot``, ``planner``),
     so an installed package needs no checkout."""
     path = Path(name)
-    if path.is_file():
-        return path
+    if path.is_file() or path.suffix or path.name != str(name):
+        return path  # a file (reading it says if it is missing)
     built_in = BUILT_IN / f"{path.name}.toml"
-    if path.name == str(name) and path.suffix == "" and built_in.is_file():
+    if built_in.is_file():
         return built_in
     names = ", ".join(sorted(p.stem for p in BUILT_IN.glob("*.toml")))
-    raise ConfigError(f"launch spec {name}: no such file, and not a built-in spec ({names})")
+    raise ConfigError(f"launch spec {name!r}: no such file, and not a built-in spec ({names})")
 
 
 def load_spec(path: str | Path, sets: list[str] = (), only: list[str] = (),

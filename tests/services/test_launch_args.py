@@ -3,6 +3,8 @@ spec, one port for the router's listener and every client's endpoint."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from services.launcher import load_spec
@@ -61,3 +63,19 @@ def test_bad_arguments_are_named(spec, tmp_path):
                                   "tcp/127.0.0.1:$(var host)\"\n\n[[process]]", 1))
     with pytest.raises(ConfigError, match=r"launch.connect uses \$\(var host\)"):
         load_spec(other)
+
+
+def test_built_in_specs_by_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no checkout around: only the package's own files
+    local = load_spec("local", args={"port": "7460"})
+    assert local.path.parent.name == "specs" and local.connect == "tcp/127.0.0.1:7460"
+    assert local.config is not None and local.config.is_file()  # shipped beside it
+    robot = load_spec("robot")
+    router = robot.processes[0].argv
+    zc = [a for a in router if a.startswith("bus.zenoh_config=")][0].split("=", 1)[1]
+    assert Path(zc).is_file() and Path(zc).name == "router-tls.json5"
+    planner = load_spec("planner")
+    assert any(s.startswith("bus.zenoh_config=") and Path(s.split("=", 1)[1]).is_file()
+               for s in planner.sets)
+    with pytest.raises(ConfigError, match=r"not a built-in spec \(local, planner, robot\)"):
+        load_spec("lcoal")
