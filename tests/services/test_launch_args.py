@@ -77,5 +77,6 @@ def test_built_in_specs_by_name(tmp_path, monkeypatch):
     planner = load_spec("planner")
     assert any(s.startswith("bus.zenoh_config=") and Path(s.split("=", 1)[1]).is_file()
                for s in planner.sets)
-    with pytest.raises(ConfigError, match=r"not a built-in spec \(local, planner, robot\)"):
+    with pytest.raises(ConfigError,
+                       match=r"not a built-in spec \(local, planner, planner-replicas, robot\)"):
         load_spec("lcoal")

@@ -121,7 +121,7 @@ def test_the_replicas_spec_runs_two_planners_under_their_own_names():
                                                               ("planner_b", "planner")]
     for p in spec.processes:  # each its own liveliness instance, the same TLS configuration
         assert p.argv[p.argv.index("--instance") + 1] == p.name
-        assert p.argv[p.argv.index("--config") + 1].endswith("deploy/config/planner-host.toml")
+        assert p.argv[p.argv.index("--config") + 1].endswith("config/planner-host.toml")
 
 
 def test_shipped_configs_have_only_known_sections():
