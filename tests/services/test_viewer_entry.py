@@ -128,7 +128,21 @@ def test_saguri_view_serves_a_run_to_the_browser(start_process, tmp_path):
             time.sleep(0.1)
     assert b"<html" in page.lower(), proc.output()[-2000:]
     assert f"127.0.0.1%3A{port}" in proc.output()
-    proc.stop()
+    assert proc.stop() == 0
+    deadline = time.monotonic() + 15  # the viewer it started is gone with it
+    while time.monotonic() < deadline and _accepts(web):
+        time.sleep(0.1)
+    assert not _accepts(web) and not _accepts(port)
+
+
+def _accepts(port: int) -> bool:
+    import socket
+
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+            return True
+    except OSError:
+        return False
 
 
 def test_view_refuses_what_it_cannot_open(tmp_path):

@@ -7,6 +7,7 @@ binary, with analytics off like every rerun entry point here (``rerun_env``).
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -56,10 +57,27 @@ def _run(argv: list[str], web: bool, port: int, web_port: int) -> int:
     def stop(*_):
         raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGTERM, stop)  # subprocess.run then ends the viewer
+    previous = signal.signal(signal.SIGTERM, stop)
+    # Its own process group: `rerun` may be a launcher script whose viewer is a child of it,
+    # and stopping `saguri view` must stop both.
+    proc = subprocess.Popen(argv, start_new_session=True)
     try:
-        return subprocess.run(argv).returncode
+        return proc.wait()
     except KeyboardInterrupt:
-        return 0
+        return _stop_group(proc)
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _stop_group(proc: subprocess.Popen, grace_s: float = 5.0) -> int:
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(grace_s)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    return 0
