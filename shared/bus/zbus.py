@@ -1,14 +1,25 @@
-"""``ZenohBus``: the bus interface on a zenoh session (opened from ``BusConfig``)."""
+"""``ZenohBus``: the bus interface on a zenoh session (opened from ``BusConfig``).
+
+The stream keys (``KeySpec.cache`` > 0: raw, features, belief, decision, episode) use zenoh's
+advanced publisher and subscriber (``zenoh.ext``): each publisher keeps its last ``cache``
+publications and announces its sequence number every ``HEARTBEAT_S``; a subscriber that sees a
+gap (a router restart, a dropped link) asks the publisher's cache for what it missed and
+delivers everything in order. What the cache no longer holds (a longer outage) is counted
+(``missed``, ``missed_samples`` in a service's status) and logged with the count.
+"""
 
 from __future__ import annotations
 
 import logging
+import re
 import socket
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
 
 import zenoh
+from zenoh import ext
 
 from shared.bus.base import QueryError
 from shared.bus.zconfig import put_options, zenoh_config, zenoh_message
@@ -18,6 +29,36 @@ from shared.contract import keys
 log = logging.getLogger("saguri.bus")
 MAX_PUBLISHERS = 256  # declared publishers kept per session (keys can come from messages, e.g.
 # features/<modality>: a stream of made-up names must not grow them without end)
+HEARTBEAT_S = 0.5  # how often a stream publisher announces its last sequence number
+MISS_LOG_S = 10.0  # at most one log line per key expression per this long
+_STREAMS = [zenoh.KeyExpr(re.sub(r"<[^>]+>", "*", s.pattern)) for s in keys.KEYS if s.cache]
+
+
+def _cache(key: str) -> int:
+    try:
+        return keys.parse(key).spec.cache
+    except keys.KeyExprError:
+        return 0
+
+
+def is_stream(key_expr: str) -> bool:
+    """Whether ``key_expr`` takes in any stream key (recovered publications)."""
+    try:
+        ke = zenoh.KeyExpr(key_expr)
+    except zenoh.ZError:
+        return False
+    return any(ke.intersects(s) for s in _STREAMS)
+
+
+class _Recovering:
+    """An advanced subscriber and its miss listener, undeclared together."""
+
+    def __init__(self, sub, listener):
+        self._sub, self._listener = sub, listener
+
+    def undeclare(self) -> None:
+        self._listener.undeclare()
+        self._sub.undeclare()
 
 
 class _Query:
@@ -85,7 +126,10 @@ class ZenohBus:
     def __init__(self, session: zenoh.Session):
         self.session = session
         self._publishers: dict[str, zenoh.Publisher] = {}
+        self._matchers: dict[str, zenoh.Publisher] = {}  # matching status of stream keys
         self._lock = threading.Lock()
+        self.missed: Counter[str] = Counter()  # key expression -> publications lost for good
+        self._miss_logged: dict[str, float] = {}
 
     @classmethod
     def open(cls, bus: BusConfig) -> ZenohBus:
@@ -109,9 +153,28 @@ class ZenohBus:
                     if len(self._publishers) >= MAX_PUBLISHERS:  # the oldest goes
                         oldest = next(iter(self._publishers))
                         self._publishers.pop(oldest).undeclare()
-                    pub = self._publishers[key] = self.session.declare_publisher(
-                        key, **put_options(key))
+                    pub = self._publishers[key] = self._declare_publisher(key)
         return pub
+
+    def _declare_publisher(self, key: str):
+        opts = put_options(key)
+        cache = _cache(key)
+        if not cache:
+            return self.session.declare_publisher(key, **opts)
+        return ext.declare_advanced_publisher(
+            self.session, key, **opts,
+            cache=ext.CacheConfig(cache, replies_config=ext.RepliesConfig(**opts)),
+            sample_miss_detection=ext.MissDetectionConfig(heartbeat=HEARTBEAT_S))
+
+    def _matcher(self, key: str):
+        """A publisher whose matching status can be read (advanced ones have none)."""
+        pub = self._publisher(key)
+        if hasattr(pub, "matching_status"):
+            return pub
+        with self._lock:
+            if key not in self._matchers:
+                self._matchers[key] = self.session.declare_publisher(key, **put_options(key))
+            return self._matchers[key]
 
     def publish(self, key: str, payload: bytes) -> None:
         self._publisher(key).put(payload)
@@ -121,7 +184,7 @@ class ZenohBus:
         matching subscriber. A new session learns the subscribers from the router
         asynchronously, and a publisher drops what no known subscriber matches, so a session
         that publishes right after opening must wait. Returns the keys still unmatched."""
-        pubs = {key: self._publisher(key) for key in keys}
+        pubs = {key: self._matcher(key) for key in keys}
         deadline = time.monotonic() + timeout
         while True:
             waiting = {k for k, p in pubs.items() if not p.matching_status.matching}
@@ -133,7 +196,24 @@ class ZenohBus:
         def on_sample(sample: zenoh.Sample) -> None:
             callback(str(sample.key_expr), sample.payload.to_bytes())
 
-        return self.session.declare_subscriber(key_expr, on_sample)
+        if not is_stream(key_expr):
+            return self.session.declare_subscriber(key_expr, on_sample)
+        sub = ext.declare_advanced_subscriber(self.session, key_expr, on_sample,
+                                              recovery=ext.RecoveryConfig(heartbeat=True))
+        return _Recovering(sub, sub.sample_miss_listener(
+            lambda miss: self._on_miss(key_expr, str(miss.source), miss.nb)))
+
+    def _on_miss(self, key_expr: str, source: str, n: int) -> None:
+        with self._lock:
+            self.missed[key_expr] += n
+            total = self.missed[key_expr]
+            now = time.monotonic()
+            if now - self._miss_logged.get(key_expr, -MISS_LOG_S) < MISS_LOG_S:
+                return
+            self._miss_logged[key_expr] = now
+        log.warning("%d publication(s) on %s lost for good (%d so far): published by %s "
+                    "while this session was cut off for longer than its cache covers",
+                    n, key_expr, total, source)
 
     def serve(self, key: str, callback):
         return self.session.declare_queryable(key, lambda q: callback(_Query(q, key)),
@@ -189,11 +269,12 @@ class ZenohBus:
         return sorted(str(r.ok.key_expr) for r in replies if r.ok is not None)
 
     def close(self) -> None:
-        for pub in self._publishers.values():
+        for pub in [*self._publishers.values(), *self._matchers.values()]:
             try:
                 pub.undeclare()
             except zenoh.ZError:
                 pass
         self._publishers.clear()
+        self._matchers.clear()
         if not self.session.is_closed():
             self.session.close()

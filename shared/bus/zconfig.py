@@ -101,6 +101,8 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
     elif bus.mode == "client" and not file_listens:
         conf.insert_json5("listen/endpoints", "[]")
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if bus.mode == "client":  # back within half a second of a restarted router (zenoh: 4 s)
+        conf.insert_json5("connect/retry", RECONNECT)
     for item in bus.cfg:
         key, sep, value = item.partition(":")
         if not sep:
@@ -119,6 +121,9 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
               else f"bus.zenoh_config {bus.zenoh_config}")
     check_listeners(bus, _listeners(conf, bus.mode), source)
     return conf
+
+
+RECONNECT = "{period_init_ms: 100, period_max_ms: 500, period_increase_factor: 1.5}"
 
 
 def put_options(key: str) -> dict:

@@ -176,24 +176,26 @@ class KeySpec:
     reply: str = ""
     note: str = ""
     max_kb: int = 64
+    cache: int = 0  # publications a publisher keeps for subscribers that missed them (0: none)
 
 
 _P = "saguri/@v1/<robot>"
 KEYS: tuple[KeySpec, ...] = (
     KeySpec("raw", f"{_P}/raw/<action>", "RawSensing", "pub/sub",
-            "sim driver -> features, recorder, viewer", priority="data", max_kb=8192),
+            "sim driver -> features, recorder, viewer", priority="data", max_kb=8192,
+            cache=16),
     KeySpec("features", f"{_P}/features/<modality>", "Features", "pub/sub",
             "features -> inference, recorder, viewer", priority="data_high", express=True,
-            max_kb=1024),
+            max_kb=1024, cache=64),
     KeySpec("belief", f"{_P}/belief", "BeliefMsg", "pub/sub",
             "inference -> planner, recorder, viewer", priority="interactive_high", express=True,
-            max_kb=8192),
+            max_kb=8192, cache=32),
     KeySpec("decision", f"{_P}/decision", "Decision", "pub/sub",
             "planner -> sim driver, recorder, viewer", priority="interactive_high",
-            express=True, max_kb=256),
+            express=True, max_kb=256, cache=64),
     KeySpec("episode", f"{_P}/episode", "EpisodeEvent", "pub/sub",
             "sim driver -> all services, recorder, viewer", priority="interactive_high",
-            express=True, max_kb=256),
+            express=True, max_kb=256, cache=64),
     KeySpec("status", f"{_P}/status/<service>", "Status", "pub/sub",
             "every service -> launcher, recorder, viewer", congestion="drop",
             priority="background",
@@ -277,6 +279,8 @@ def render_key_table() -> str:
         else:
             qos = f"{s.congestion.upper()}, priority {s.priority}" + (", express" if s.express
                                                                      else "")
+        if s.cache:
+            qos += f", recovered (last {s.cache} cached)"
         if s.note:
             qos += f" ({s.note})"
         size = "-" if not s.max_kb else (f"{s.max_kb // 1024} MiB" if s.max_kb >= 1024
