@@ -217,10 +217,14 @@ class Service(QueryServing):
                              f"tick failed: {type(e).__name__}: {e}", e)
 
     def heartbeat(self) -> None:
+        counters = dict(self.counters)
+        missed = sum(dict(getattr(self.bus, "missed", {})).values())  # lost for good (zbus)
+        if missed:
+            counters["missed_samples"] = missed
         self.publish(keys.status(self.robot, self.name), m.Status(
             header=self.header(), service=self.name, instance=self.instance, state=self.state,
             uptime_s=time.monotonic() - self._t0,
-            counters=dict(self.counters) | self.queries.snapshot(),
+            counters=counters | self.queries.snapshot(),
             versions=versions(), model_id=self.model_id))
 
     def process(self, timeout: float = 0.0) -> bool:
