@@ -11,7 +11,7 @@ import time
 import pytest
 from agent_fixtures import agent_sets
 from bus_fixtures import bus_config, saguri_argv
-from test_recovery import plain_rows, rows
+from run_rows import plain_rows, rows
 
 from services.cli.main import main as saguri
 from shared.bus.zbus import ZenohBus

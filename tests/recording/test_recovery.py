@@ -9,7 +9,8 @@ import random
 
 import pytest
 from contract_samples import samples
-from mcap.reader import NonSeekingReader, make_reader
+from mcap.reader import make_reader
+from run_rows import plain_rows, rows
 from test_recording import KEYS, traffic
 
 from services.cli.main import main as saguri
@@ -31,19 +32,6 @@ def killed_run(path, items, run_id="r1", model=False, **kw):
         w.write(key, payload, t)
     w.flush()
     return w  # never closed: the process "died" here
-
-
-def rows(records):
-    return [(r.key, r.payload, r.log_time_ns, r.publish_time_ns, r.sequence) for r in records]
-
-
-def plain_rows(path, seeking: bool):
-    """Every message as the `mcap` package's own readers see it (CRCs checked)."""
-    with open(path, "rb") as fh:
-        reader = make_reader(fh, validate_crcs=True) if seeking else \
-            NonSeekingReader(fh, validate_crcs=True)
-        return [(ch.topic, msg.data, msg.log_time, msg.publish_time, msg.sequence)
-                for _, ch, msg in reader.iter_messages()]
 
 
 def test_a_restarted_writer_adds_a_segment_and_never_truncates(tmp_path):

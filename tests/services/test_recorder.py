@@ -122,7 +122,7 @@ def test_killed_and_restarted_recorder_loses_at_most_its_open_chunk(
     """Three SIGKILLs, each right after a burst smaller than one chunk whose predecessor is
     on disk; a fourth recorder finishes. Loss is confined to the bursts, earlier segments are
     never rewritten, the run recovers into a plain MCAP file."""
-    from test_recovery import plain_rows, rows
+    from run_rows import plain_rows, rows
 
     from shared.recording.recover import recover_run
 
