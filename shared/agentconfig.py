@@ -3,7 +3,7 @@
 Every agent service reads the same ``AgentConfig``, so one TOML file (``deploy/config/*.toml``)
 and one list of ``--set`` overrides serve them all; each service uses only its sections.
 
-    [model]    dir = "<saguri train --out>"     # params.npz (+ codebooks.npz for raw worlds)
+    [model]    dir = "latest" | a model id | "<saguri train --out>"  # params.npz (+ codebooks.npz)
     [world]    kind = "dataset" | "synthetic" | "mujoco", data, split, synthetic_seed
     [episode]  seed, objects, initial, max_actions, repeat, wait_for, decision_timeout_s
     [inference] n_samples, n_burnin
@@ -29,15 +29,29 @@ TRAIN_FILE = "train.json"
 
 @dataclass
 class ModelConfig:
-    dir: str = ""  # a directory written by `saguri train`, "latest" or a model id (models)
+    # a directory written by `saguri train`, "latest" (the model trained last) or a model id
+    # (`saguri models`); "" = none
+    dir: str = "latest"
     params: str = ""  # explicit ModelParams file (overrides dir/params.npz)
     codebooks: str = ""  # explicit codebooks file (overrides dir/codebooks.npz)
 
     def directory(self) -> Path | None:
-        """The model directory ``dir`` names (``shared.models.resolve``), None if unset."""
+        """The model directory ``dir`` names (``shared.models.resolve``), None if unset; a
+        ConfigError naming ``model.dir`` if it names nothing there is."""
         from shared.models import resolve
 
         return resolve(self.dir) if self.dir else None
+
+    def given(self) -> bool:
+        """Whether the configuration names a model file: ``model.params``, or a ``model.dir``
+        other than a ``latest`` with nothing trained yet (the default then names none)."""
+        from shared.models import LATEST, latest
+
+        return bool(self.params) or (bool(self.dir) and (self.dir != LATEST
+                                                         or latest() is not None))
+
+    def _known_directory(self) -> Path | None:
+        return self.directory() if self.given() and self.dir else None
 
     def params_path(self) -> Path:
         if self.params:
@@ -52,7 +66,8 @@ class ModelConfig:
         """The names of the model's C categories and of the new one (``category_names``)
         from the model directory's train.json; generic names without one."""
         meta = {}
-        path = self.directory() / TRAIN_FILE if self.dir else None
+        d = self._known_directory()
+        path = d / TRAIN_FILE if d is not None else None
         if path is not None and path.is_file():
             try:
                 meta = json.loads(path.read_text())
@@ -63,16 +78,27 @@ class ModelConfig:
     def codebooks_path(self) -> Path | None:
         if self.codebooks:
             return Path(self.codebooks)
-        if self.dir and (self.directory() / CODEBOOKS_FILE).is_file():
-            return self.directory() / CODEBOOKS_FILE
+        d = self._known_directory()
+        if d is not None and (d / CODEBOOKS_FILE).is_file():
+            return d / CODEBOOKS_FILE
         return None
 
     def check(self, need_params: bool = True) -> None:
         """Refuse, naming the key, a model the configuration names but that is not there
         (``need_params``: a service that cannot run without the parameters)."""
-        if self.dir and not self.directory().is_dir():
-            raise ConfigError(f"model.dir: {self.directory()} is not a directory (write a "
-                              f"model there with `saguri train --out {self.dir}`)")
+        if self.dir and (need_params and not self.params or self.given()):
+            d = self.directory()
+            if not d.is_dir() and self.dir == "latest":
+                raise ConfigError(f"model.dir = \"latest\": it points at {d}, which is gone "
+                                  "(`saguri demo` or `saguri train --out DIR` writes a model)")
+            if not d.is_dir() and "/" in self.dir:
+                raise ConfigError(f"model.dir: {d} is not a directory (write a model there "
+                                  f"with `saguri train --out {self.dir}`)")
+            if not d.is_dir():
+                from shared.models import root
+
+                raise ConfigError(f"model.dir: {self.dir!r} is neither a directory nor the id "
+                                  f"of a model under {root()} (`saguri models` lists them)")
         for key, value in (("model.params", self.params), ("model.codebooks", self.codebooks)):
             if value and not Path(value).is_file():
                 raise ConfigError(f"{key}: {value} not found")
@@ -135,13 +161,13 @@ class PlannerConfig:
     time_budget: Annotated[float, COUNT_OR_OFF] = -1.0  # seconds of actions (-1: no limit)
     n_samples: Annotated[int, N_SAMPLES] = 1000  # recognition samples for plan queries of bags
     n_burnin: Annotated[int, N_BURNIN] = 50
-    model_source: Literal["auto", "file", "query"] = "auto"  # auto: file if model.dir/params
+    model_source: Literal["auto", "file", "query"] = "auto"  # auto: file if [model] names one
     # how long to keep asking inference for the model
     model_timeout_s: Annotated[float, POSITIVE_SECONDS] = 60.0
 
     def model_from_file(self, model: ModelConfig) -> bool:
-        return self.model_source == "file" or (self.model_source == "auto"
-                                               and bool(model.dir or model.params))
+        """auto: the file the configuration names (``ModelConfig.given``), else a query."""
+        return self.model_source == "file" or (self.model_source == "auto" and model.given())
 
 
 @dataclass

@@ -17,6 +17,20 @@ def _exp1_path() -> Path:
     return Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mhdp-exp1"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def model_registry(tmp_path_factory) -> Path:
+    """A registry of the session's own (``$SAGURI_MODELS``, seen by every process the tests
+    start): a model trained in the checkout never stands in for model.dir = "latest"."""
+    path = tmp_path_factory.mktemp("models")
+    before = os.environ.get("SAGURI_MODELS")
+    os.environ["SAGURI_MODELS"] = str(path)
+    yield path
+    if before is None:
+        os.environ.pop("SAGURI_MODELS", None)
+    else:
+        os.environ["SAGURI_MODELS"] = before
+
+
 @pytest.fixture(scope="session")
 def exp1_dir() -> Path:
     path = _exp1_path()

@@ -24,7 +24,9 @@ def register(sub) -> None:
     add_train_arguments(p)
     p.set_defaults(world="mujoco", trials=3, chains=4, iters=150)
     p.add_argument("--spec", default=str(DEFAULT_SPEC))
-    p.add_argument("--cache", type=Path, default=Path(".cache/saguri"))
+    p.add_argument("--cache", type=Path, default=None,
+                   help="where models are cached (default: the model registry, "
+                   "$SAGURI_MODELS or .cache/saguri)")
     p.add_argument("--retrain", action="store_true", help="ignore a cached model")
     p.add_argument("--objects", default="", help="comma-separated object ids (default: all)")
     p.add_argument("--policy", default="greedy", choices=POLICIES)
@@ -44,4 +46,7 @@ def _run(args) -> int:
     episodes = EpisodeSettings(tuple(args.objects.split(",")) if args.objects else (),
                                args.policy, args.stop_threshold, args.samples,
                                args.episode_seed)
-    return run_demo(train, episodes, args.spec, args.cache, args.retrain, args.timeout)
+    from shared.models import root
+
+    return run_demo(train, episodes, args.spec, args.cache or root(), args.retrain,
+                    args.timeout)

@@ -80,3 +80,48 @@ def test_training_stages_say_what_they_do(tmp_path, capsys, exp1_dir):
     assert "train: MHDP, 1 chain(s) x 4 sweeps over 17 objects ..." in err
     assert "train: MHDP, 1 chain(s) x 4 sweeps over 17 objects: done in" in err
     assert "0/1" not in err  # no one-step bar sitting at 0/1
+
+
+def _check(service, sets):
+    from shared.config import load_config
+
+    cls = service.config_class
+    service.check_config(load_config(cls, None, sets))
+
+
+def test_latest_is_the_default_and_a_model_id_is_accepted(registry, tmp_path):
+    """Every agent service starts from model.dir = "latest"; with nothing trained the ones
+    that need a model refuse at load, naming model.dir; a model id loads that model."""
+    from services.nodes.features.service import FeatureService
+    from services.nodes.inference.service import InferenceService
+    from services.nodes.planner.service import PlannerService
+    from shared.agentconfig import AgentConfig, PlannerConfig
+
+    assert AgentConfig().model.dir == "latest"
+    for service in (InferenceService, PlannerService):
+        with pytest.raises(ConfigError, match='^model.dir = "latest": no model trained yet'):
+            _check(service, ['planner.model_source="file"'])
+    with pytest.raises(ConfigError, match="^model.dir: the mujoco world's raw sensor data"):
+        _check(FeatureService, ['world.kind="mujoco"'])
+    _check(FeatureService, [])  # a counts-only world needs no codebooks
+    # auto with nothing trained here: the planner asks inference for the model
+    assert not PlannerConfig().model_from_file(ModelConfig())
+    with pytest.raises(ConfigError, match="^model.dir: 'nosuchid' is neither a directory nor"):
+        _check(InferenceService, ["model.dir=nosuchid"])
+
+    a = fake_model(registry / "model-a", 1)
+    b = fake_model(registry / "model-b", 2)
+    set_latest(registry / "model-b")
+    _check(InferenceService, [])
+    assert PlannerConfig().model_from_file(ModelConfig())
+    assert ModelConfig().params_path() == (registry / "model-b").resolve() / "params.npz"
+    by_id = ModelConfig(dir=a)
+    assert by_id.params_path() == (registry / "model-a").resolve() / "params.npz"
+    assert ModelParams.load(by_id.params_path()).model_id == a != b
+    _check(InferenceService, [f"model.dir={a}"])
+
+    (registry / "model-b" / "params.npz").unlink()
+    (registry / "model-b" / "train.json").unlink()
+    (registry / "model-b").rmdir()
+    with pytest.raises(ConfigError, match='^model.dir = "latest": it points at .*model-b'):
+        _check(InferenceService, [])

@@ -12,6 +12,7 @@ import logging
 
 from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
+from shared.config import ConfigError
 from shared.contract import keys
 from shared.contract import messages as m
 from shared.features import Codebooks, FeatureError, extract
@@ -37,6 +38,10 @@ class FeatureService(Service):
     @classmethod
     def check_config(cls, cfg: AgentConfig) -> None:
         cfg.model.check(need_params=False)  # counts-only worlds need no codebooks
+        if cfg.world.kind == "mujoco" and cfg.model.codebooks_path() is None:
+            raise ConfigError("model.dir: the mujoco world's raw sensor data needs the "
+                              "model's codebooks (codebooks.npz of a `saguri train --world "
+                              "mujoco` model), and none is configured or trained yet")
 
     def setup(self) -> None:
         path = self.cfg.model.codebooks_path()
