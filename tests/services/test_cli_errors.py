@@ -56,7 +56,10 @@ def one_error_line(err: str) -> str:
      ["inference: model.dir: ", "nomodel is not a directory", "saguri train --out"]),
     (["run", "planner", "--set", "model.dir={tmp}"], ["model.dir: ", "has no params.npz"]),
     (["run", "viewer", "--set", 'viewer.outputs=["serve"]', "--set", 'viewer.bind="0.0.0.0"'],
-     ["viewer.bind: the viewer's gRPC server would listen unencrypted", "insecure_listen"]),
+     ["viewer.bind: the viewer's gRPC server and web viewer would listen unencrypted",
+      "insecure_listen"]),
+    (["run", "viewer", "--set", 'viewer.outputs=["spawn"]', "--set", 'viewer.bind="0.0.0.0"'],
+     ["viewer.bind: the spawned viewer's gRPC server would listen unencrypted"]),
     (["run", "simdriver", "--set", 'world.split="novel"'],
      ["world.split: dataset splits are training, test; got 'novel'"]),
 ])

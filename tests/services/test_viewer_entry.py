@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import subprocess
 import sys
 import time
@@ -135,9 +136,61 @@ def test_saguri_view_serves_a_run_to_the_browser(start_process, tmp_path):
     assert not _accepts(web) and not _accepts(port)
 
 
-def _accepts(port: int) -> bool:
-    import socket
+def _listeners(port: int) -> set[str]:
+    """The local addresses listening on TCP ``port`` (from /proc/net/tcp and tcp6)."""
+    found = set()
+    for table, size in (("/proc/net/tcp", 8), ("/proc/net/tcp6", 32)):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, hexport = local.split(":")
+            if state != "0A" or int(hexport, 16) != port:
+                continue
+            raw = bytes.fromhex(addr)
+            if size == 8:
+                found.add(socket.inet_ntop(socket.AF_INET, raw[::-1]))
+            else:
+                words = b"".join(raw[i:i + 4][::-1] for i in range(0, 16, 4))
+                found.add(socket.inet_ntop(socket.AF_INET6, words))
+    return found
 
+
+@pytest.mark.integration
+def test_the_served_viewer_listens_on_loopback_only(router, start_process, tmp_path):
+    """viewer.outputs=["serve"]: the gRPC server and the web viewer listen on 127.0.0.1 (the
+    default viewer.bind), not on every interface, and stop with the service."""
+    port, web = free_port(), free_port()
+    proc = start_process(saguri_argv(
+        "run", "viewer", "--connect", router, "--set", f"bus.robot={ROBOT}",
+        "--set", 'viewer.outputs=["serve"]', "--set", f"viewer.port={port}",
+        "--set", f"viewer.web_port={web}", "--instance", "viewer_served"), "viewer")
+    proc.wait_for_output("ready", timeout=60)
+    assert _listeners(port) == {"127.0.0.1"}, proc.output()[-2000:]
+    assert _listeners(web) == {"127.0.0.1"}
+    page = urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10).read()
+    assert b"<html" in page.lower()
+    assert f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}" \
+        in proc.output()
+    assert proc.stop() == 0, proc.output()[-2000:]
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and (_listeners(port) or _listeners(web)):
+        time.sleep(0.1)
+    assert not _listeners(port) and not _listeners(web)
+
+
+def test_the_spawned_viewer_is_bound_to_viewer_bind():
+    from services.nodes.viewer.processes import rerun_argv
+
+    argv = rerun_argv("spawn", "127.0.0.1", 9876, 9090, "25%", "256MiB")
+    assert argv[0] == str(RERUN) and "--serve-web" not in argv
+    assert argv[argv.index("--bind") + 1] == "127.0.0.1"
+    assert argv[argv.index("--port") + 1] == "9876"
+
+
+def _accepts(port: int) -> bool:
     try:
         with socket.create_connection(("127.0.0.1", port), timeout=0.5):
             return True

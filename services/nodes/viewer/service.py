@@ -2,8 +2,9 @@
 ``blueprint``). Subscribes to every key of its robot; each valid message goes through
 ``LoopLogger``. Outputs (``viewer.outputs``, any combination): ``save`` a .rrd (the headless
 default), ``spawn`` a native viewer (this environment's ``rerun`` binary), ``connect`` to a
-running one, ``serve`` a gRPC server bound to loopback and the web viewer on ``web_port``
-(open ``web_url``). Memory limits apply to the spawned viewer and the server."""
+running one, ``serve`` a gRPC server and the web viewer on ``web_port`` (open ``web_url``);
+``spawn`` and ``serve`` listen on ``bind`` only (loopback unless configured; ``processes``).
+Memory limits apply to the spawned viewer and the server."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from typing import Annotated, Literal, get_args
 import rerun as rr
 
 from services.nodes.viewer.blueprint import blueprint
-from services.nodes.viewer.rerun_env import viewer_binary
+from services.nodes.viewer.processes import connect_host, rerun_argv, start_rerun, stop_rerun
 from services.nodes.viewer.views import LoopLogger
 from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
@@ -38,7 +39,7 @@ class ViewerSection:
     dir: str = "runs"
     run_id: str = ""  # rerun recording id; "" -> $SAGURI_RUN_ID, else UTC time and pid
     url: str = "rerun+http://127.0.0.1:9876/proxy"  # "connect" target
-    bind: str = "127.0.0.1"  # "serve": loopback only unless changed
+    bind: str = "127.0.0.1"  # "serve" and "spawn" listen here: loopback unless changed
     port: int = 9876  # "serve" and "spawn" port
     web_port: int = 9090  # "serve": the web viewer's HTTP port (its assets only; data is gRPC)
     memory_limit: str = "25%"  # the spawned viewer drops its oldest data beyond this
@@ -53,19 +54,22 @@ class ViewerConfig(AgentConfig):
 
 
 def grpc_url(vc: ViewerSection) -> str:
-    host = "127.0.0.1" if vc.bind in ("0.0.0.0", "") else vc.bind  # noqa: S104
-    return f"rerun+http://{host}:{vc.port}/proxy"
+    return f"rerun+http://{connect_host(vc.bind)}:{vc.port}/proxy"
 
 
 def web_url(vc: ViewerSection) -> str:
     """The address to open in a browser for the "serve" output."""
     from urllib.parse import quote
 
-    return f"http://127.0.0.1:{vc.web_port}/?url={quote(grpc_url(vc), safe='')}"
+    return (f"http://{connect_host(vc.bind)}:{vc.web_port}/"
+            f"?url={quote(grpc_url(vc), safe='')}")
 
 
-def open_recording(vc: ViewerSection, run_id: str) -> tuple[rr.RecordingStream, Path | None]:
-    """A recording stream with the configured sinks and the blueprint; the .rrd path if saved."""
+def open_recording(vc: ViewerSection, run_id: str,
+                   started: list | None = None) -> tuple[rr.RecordingStream, Path | None]:
+    """A recording stream with the configured sinks and the blueprint; the .rrd path if saved.
+    The rerun server process of ``serve`` is appended to ``started`` (``stop_rerun`` it)."""
+    started = [] if started is None else started
     bad = [o for o in vc.outputs if o not in OUTPUTS]
     if bad or not vc.outputs:
         raise ConfigError(f"viewer.outputs: expected some of {', '.join(OUTPUTS)}, got "
@@ -77,18 +81,16 @@ def open_recording(vc: ViewerSection, run_id: str) -> tuple[rr.RecordingStream, 
             path = Path(vc.path) if vc.path else Path(vc.dir) / f"{run_id}.rrd"
             path.parent.mkdir(parents=True, exist_ok=True)
             sinks.append(rr.FileSink(str(path)))
-        elif out == "serve":
-            sinks.append(rr.GrpcServerSink(vc.bind, vc.port,
-                                           server_memory_limit=vc.server_memory_limit))
-            rr.serve_web_viewer(web_port=vc.web_port, open_browser=False,
-                                connect_to=grpc_url(vc))
         elif out == "connect":
             sinks.append(rr.GrpcSink(vc.url))
-        elif out == "spawn":
-            rr.spawn(port=vc.port, connect=False, memory_limit=vc.memory_limit,
-                     server_memory_limit=vc.server_memory_limit, recording=rec,
-                     executable_path=str(viewer_binary()))
-            sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{vc.port}/proxy"))
+        else:  # serve, spawn: a rerun process of ours, listening on viewer.bind only
+            argv = rerun_argv(out, vc.bind, vc.port, vc.web_port, vc.memory_limit,
+                              vc.server_memory_limit)
+            ports = [vc.port, vc.web_port] if out == "serve" else [vc.port]
+            proc = start_rerun(argv, connect_host(vc.bind), ports)
+            if out == "serve":
+                started.append(proc)  # a spawned native viewer outlives the service
+            sinks.append(rr.GrpcSink(grpc_url(vc)))
     rec.set_sinks(*sinks, default_blueprint=blueprint())
     return rec, path
 
@@ -116,14 +118,17 @@ class ViewerService(Service):
         vc = cfg.viewer
         if not vc.outputs:
             raise ConfigError(f"viewer.outputs: expected some of {', '.join(OUTPUTS)}, got []")
-        if "serve" in vc.outputs:
-            refuse_plain_listener(cfg.bus, "viewer.bind", "the viewer's gRPC server", vc.bind)
+        for out, what in (("serve", "the viewer's gRPC server and web viewer"),
+                          ("spawn", "the spawned viewer's gRPC server")):
+            if out in vc.outputs:
+                refuse_plain_listener(cfg.bus, "viewer.bind", what, vc.bind)
         _run_id(vc)
 
     def setup(self) -> None:
         vc = self.cfg.viewer
         rid = _run_id(vc)
-        self.rec, self.path = open_recording(vc, rid)
+        self.servers: list = []
+        self.rec, self.path = open_recording(vc, rid, self.servers)
         self.logger = LoopLogger(self.rec, vc.image_period_s)
         self.subscribe(keys.robot_all(self.robot), codec.ANY_MESSAGE, self.on_message)
         where = {"save": f"save {self.path}", "serve": f"serve {web_url(vc)}"}
@@ -138,4 +143,6 @@ class ViewerService(Service):
         rec = getattr(self, "rec", None)
         if rec is not None:
             close_recording(rec)
+        for proc in getattr(self, "servers", []):
+            stop_rerun(proc)
             self.rec = None
