@@ -7,6 +7,10 @@ of the world's test split (MuJoCo: the 14 novel instances), and prints per objec
 category, the actions chosen in order with their information gain, the final posterior's top
 two (model categories summed per reference category they stand for), whether the top one is
 right, and the planner's time per decision; then accuracy and the mean number of actions.
+
+Quiet by default: progress bars (processes started, episodes ended, each out of its total),
+then the table; every service's output goes to runs/<run-id>.log (named at the end, and in the
+error when a service fails), and -v streams it as well.
 """
 
 from __future__ import annotations
@@ -35,6 +39,9 @@ def register(sub) -> None:
     p.add_argument("--samples", type=int, default=1000, help="posterior samples K")
     p.add_argument("--episode-seed", type=int, default=0)
     p.add_argument("--timeout", type=float, default=600.0, help="seconds for all episodes")
+    p.add_argument("-v", "--verbose", action="store_true",
+                   help="stream every service's log lines and command line (else progress "
+                   "bars; the logs are always kept in runs/<run-id>.log)")
     p.set_defaults(func=_run)
 
 
@@ -49,4 +56,4 @@ def _run(args) -> int:
     from shared.models import root
 
     return run_demo(train, episodes, args.spec, args.cache or root(), args.retrain,
-                    args.timeout)
+                    args.timeout, args.verbose)

@@ -74,12 +74,14 @@ def overrides(t: TrainSettings, e: EpisodeSettings, model: Path,
 
 
 def run_demo(t: TrainSettings, e: EpisodeSettings, spec_path: str | Path, cache: Path,
-             retrain: bool = False, timeout_s: float = 600.0) -> int:
+             retrain: bool = False, timeout_s: float = 600.0, verbose: bool = False) -> int:
     """Train or reuse the model, launch the spec, run the episodes, print the report; the exit
     code (0: every episode ended; 1: some did not). A bad spec or a process that does not
-    start raises (its ``SaguriError``: one error line, exit code 2)."""
+    start raises (its ``SaguriError``: one error line, exit code 2). The services' output goes
+    to ``runs/<run-id>.log``, and also to stdout with ``verbose`` (else progress bars)."""
+    from services.demo.progress import EpisodeBar, LaunchBar, episode_total
     from services.demo.view import Collector, print_report
-    from services.launcher import Launcher, load_spec
+    from services.launcher import Launcher, LaunchError, load_spec
     from shared.bus.zbus import ZenohBus
 
     t0 = time.perf_counter()
@@ -90,17 +92,29 @@ def run_demo(t: TrainSettings, e: EpisodeSettings, spec_path: str | Path, cache:
     spec = load_spec(spec_path, overrides(t, e, model, [p.service for p in spec.processes]))
     run_id = time.strftime("demo_%Y%m%dt%H%M%Sz", time.gmtime())
     os.environ["SAGURI_RUN_ID"] = run_id  # recorder/viewer name their files after it
-    launcher = Launcher(spec)
+    total = episode_total(t.world, t.data, e.objects)
+    log_path = Path("runs") / f"{run_id}.log"
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    starting = LaunchBar(len(spec.processes), enabled=not verbose)
+    launcher = Launcher(spec, verbose=verbose, log_file=log_path, echo=verbose,
+                        on_ready=starting.ready)
     stop = threading.Event()
-    collector = None
+    collector = episodes = None
     try:
-        launcher.start(stop)
+        try:
+            launcher.start(stop)
+        except LaunchError as err:
+            raise LaunchError(f"{err}; the services' logs: {log_path}") from None
+        finally:
+            starting.close()
         t_launch = time.perf_counter() - t0 - t_model
         supervisor = threading.Thread(target=launcher.supervise, args=(stop,), daemon=True)
         supervisor.start()
         with ZenohBus.open(launcher.bus_cfg) as bus:
+            episodes = EpisodeBar(bus, spec.robot, total, enabled=not verbose)
             collector = Collector(bus, spec.robot)
             ok = collector.wait(timeout_s)
+            episodes.close()
         t_run = time.perf_counter() - t0 - t_model - t_launch
     finally:
         stop.set()
@@ -112,5 +126,7 @@ def run_demo(t: TrainSettings, e: EpisodeSettings, spec_path: str | Path, cache:
                                            "episodes": t_run,
                                            "total": time.perf_counter() - t0})
     for f in sorted(Path("runs").glob(f"{run_id}.*")):
-        print(f"run file: {f}")
+        if f != log_path:
+            print(f"run file: {f}")
+    print(f"service logs: {log_path}")
     return 0 if ok else 1

@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -60,12 +61,18 @@ class Running:
 
 class Launcher:
     def __init__(self, spec: LaunchSpec, stable_s: float = 10.0, log_dir: Path | None = None,
-                 verbose: bool = False):
+                 verbose: bool = False, log_file: Path | None = None, echo: bool = True,
+                 on_ready: Callable[[str], None] | None = None):
         """``log_dir``: each process's output goes to ``<log_dir>/<name>.log`` instead of
         this process's stdout (prefixed). ``verbose``: print each command line (quoted, so
-        it can be pasted into a shell)."""
+        it can be pasted into a shell). ``log_file``: every line (the processes' output and
+        the launcher's own, prefixed) is also appended there; ``echo=False`` keeps them off
+        stdout. ``on_ready(name)``: called as each process becomes ready."""
         self.spec = spec
         self.verbose = verbose
+        self.echo = echo
+        self.on_ready = on_ready
+        self._log = open(log_file, "a", encoding="utf-8") if log_file else None  # noqa: SIM115
         self.stable_s = stable_s  # a process up this long gets its backoff reset
         self.log_dir = log_dir
         self.procs = [Running(p) for p in spec.processes]
@@ -80,6 +87,21 @@ class Launcher:
         self.bus_cfg = cfg.bus
         # One run id for the whole launch: the recorder's .mcap and the viewer's .rrd.
         self.run_id = run_id()
+
+    def say(self, name: str, line: str) -> None:
+        if self._log is not None:
+            with _print_lock:
+                if not self._log.closed:
+                    self._log.write(f"[{name}] {line}\n")
+                    self._log.flush()
+        if self.echo:
+            say(name, line)
+
+    def _ready(self, r: Running) -> None:
+        r.ready = True
+        self.say("launch", f"{r.spec.name} ready")
+        if self.on_ready is not None:
+            self.on_ready(r.spec.name)
 
     # -- processes -------------------------------------------------------------------------
     def token(self, p: ProcessSpec) -> str:
@@ -105,16 +127,15 @@ class Launcher:
         if out is subprocess.PIPE:
             r.reader = threading.Thread(target=self._pump, args=(r, r.popen), daemon=True)
             r.reader.start()
-        say("launch", f"started {r.spec.name} (pid {r.popen.pid})"
-            + (f": {shlex.join(r.spec.argv)}" if self.verbose else ""))
+        self.say("launch", f"started {r.spec.name} (pid {r.popen.pid})"
+                 + (f": {shlex.join(r.spec.argv)}" if self.verbose else ""))
 
-    @staticmethod
-    def _pump(r: Running, popen: subprocess.Popen) -> None:
+    def _pump(self, r: Running, popen: subprocess.Popen) -> None:
         for raw in iter(popen.stdout.readline, b""):
             line = raw.decode("utf-8", "replace").rstrip("\n")
             if line.strip():
                 r.last_line = line
-            say(r.spec.name, line)
+            self.say(r.spec.name, line)
         popen.stdout.close()
 
     def _on_alive(self, key: str, alive: bool) -> None:
@@ -130,11 +151,10 @@ class Launcher:
             for r in self.procs:
                 if self.token(r.spec) == key:
                     if alive and not r.ready:
-                        r.ready = True
-                        say("launch", f"{r.spec.name} ready")
+                        self._ready(r)
                     elif not alive and r.ready:
                         r.ready = False
-                        say("launch", f"{r.spec.name} no longer alive")
+                        self.say("launch", f"{r.spec.name} no longer alive")
 
     def _connect(self, deadline: float, r: Running) -> None:
         while self.bus is None:
@@ -155,6 +175,8 @@ class Launcher:
         if self.bus is None:
             self._connect(deadline, r)
         if r.spec.ready == "none":
+            if self.on_ready is not None:
+                self.on_ready(r.spec.name)
             return
         while not r.ready:
             self._drain_events()
@@ -207,7 +229,7 @@ class Launcher:
                 again = r.spec.restart == "always" or (r.spec.restart == "on-failure"
                                                        and code != 0)
                 if not again:
-                    say("launch", f"{r.spec.name} exited with code {code}")
+                    self.say("launch", f"{r.spec.name} exited with code {code}")
                     r.popen = None
                     continue
                 if now - r.started > self.stable_s:
@@ -215,10 +237,10 @@ class Launcher:
                 delay = min(largest, first * 2 ** r.restarts)
                 r.restarts += 1
                 r.next_start = now + delay
-                say("launch", f"{r.spec.name} exited with code {code}; restart "
-                    f"#{r.restarts} in {delay:g} s")
+                self.say("launch", f"{r.spec.name} exited with code {code}; restart "
+                         f"#{r.restarts} in {delay:g} s")
             if all(r.popen is None and r.next_start is None for r in self.procs):
-                say("launch", "every process has ended")
+                self.say("launch", "every process has ended")
                 return
             stop.wait(0.05)
 
@@ -232,6 +254,9 @@ class Launcher:
             self.bus.close()
             self.bus = None
         self._terminate(list(reversed(routers)))
+        if self._log is not None:
+            with _print_lock:
+                self._log.close()
 
     def _terminate(self, procs: list[Running]) -> None:
         live = [r for r in procs if r.popen is not None and r.popen.poll() is None]
@@ -241,10 +266,10 @@ class Launcher:
         for r in live:
             try:
                 r.popen.wait(max(0.0, deadline - time.monotonic()))
-                say("launch", f"{r.spec.name} stopped (code {r.popen.returncode})")
+                self.say("launch", f"{r.spec.name} stopped (code {r.popen.returncode})")
             except subprocess.TimeoutExpired:
-                say("launch", f"{r.spec.name} ignored SIGTERM for {self.spec.grace_s:g} s; "
-                    "killing it")
+                self.say("launch", f"{r.spec.name} ignored SIGTERM for "
+                         f"{self.spec.grace_s:g} s; killing it")
                 os.killpg(r.popen.pid, signal.SIGKILL)
                 r.popen.wait()
         for r in procs:

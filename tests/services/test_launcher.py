@@ -172,3 +172,29 @@ def test_launch_ready_prefix_restart_and_clean_stop(tmp_path, start_process):
     for p in (new_pid,):
         with pytest.raises(ProcessLookupError):
             os.kill(p, 0)
+
+
+@pytest.mark.integration
+def test_a_quiet_launch_keeps_every_line_in_its_log_file(tmp_path, capsys):
+    """echo=False (the demo without -v): nothing on stdout; the log file holds the
+    processes' output and the launcher's own lines; on_ready names each process in order."""
+    from services.launcher import Launcher
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    log, ready = tmp_path / "launch.log", []
+    launcher = Launcher(load_spec(_spec(tmp_path, SPEC.format(ep=ep))), log_file=log,
+                        echo=False, on_ready=ready.append)
+    try:
+        launcher.start()
+        deadline = time.monotonic() + 20
+        while "echo says hello" not in log.read_text():
+            assert time.monotonic() < deadline, log.read_text()
+            time.sleep(0.05)
+    finally:
+        launcher.stop()
+    assert ready == ["router", "echo_a"]
+    assert capsys.readouterr().out == ""
+    text = log.read_text()
+    for line in ("[launch] router ready", "[echo_a] echo says hello from echo_a",
+                 "[launch] echo_a stopped (code 0)", "[launch] router stopped (code 0)"):
+        assert line in text, text

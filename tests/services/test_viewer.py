@@ -171,3 +171,10 @@ def test_demo_writes_the_run_file_and_its_rrd(tmp_path, exp1_dir):
     assert rows["/log/decisions"] == rows["/planner/remaining"] == kinds["Decision"]
     assert rows["/belief/posterior"] == kinds["BeliefMsg"]
     assert rows["/log/episodes"] == kinds["EpisodeEvent"] == 4
+    # quiet: progress bars with their totals, the table; the services' lines only in the log
+    assert "[launch]" not in out.stdout and "[inference]" not in out.stdout
+    assert "demo: episodes: 100%" in out.stderr and " 2/2 " in out.stderr
+    assert "demo: starting: 100%" in out.stderr and " 7/7 " in out.stderr
+    log = mcaps[0].with_suffix(".log")
+    assert f"service logs: runs/{log.name}" in out.stdout
+    assert "[simdriver]" in log.read_text() and "all 2 episodes done" in log.read_text()
