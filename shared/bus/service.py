@@ -112,14 +112,24 @@ class Service(QueryServing):
         self.own(self.bus.subscribe(key_expr, lambda key, payload: self._enqueue_sample(
             key, payload, ("sample", key, payload, entry))))
 
-    def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes, int], None]) -> None:
+    def subscribe_raw(self, key_expr: str, handler: Callable[[str, bytes, int], None],
+                      inline: bool = False) -> None:
         """``handler(key, payload, t_ns)`` runs on the loop for every publication on
         ``key_expr`` within its key's size limit, undecoded; ``t_ns`` is the receive time (ns
-        since the epoch), and the handler sees the publications in receive-time order."""
+        since the epoch), and the handler sees the publications in receive-time order.
+        ``inline``: it runs on the bus's delivery thread instead, one publication at a time,
+        so nothing waits in the inbox between the bus and the handler (a recorder that is
+        killed has nothing queued); it must be quick and guard what it shares with the loop.
+        Over-limit payloads and handler exceptions are counted and logged as on the loop."""
         def on_sample(key: str, payload: bytes) -> None:
-            with self._raw_lock:  # zenoh threads: stamp and enqueue in one order
-                self._enqueue_sample(key, payload, ("raw", key, payload, time.time_ns(),
-                                                    handler))
+            with self._raw_lock:  # zenoh threads: stamp and enqueue (or handle) in one order
+                item = ("raw", key, payload, time.time_ns(), handler)
+                if not inline:
+                    self._enqueue_sample(key, payload, item)
+                elif len(payload) > (limit := self._limit(key)):
+                    self._handle(("too_large", key, len(payload), limit))
+                else:
+                    self._handle(item)
 
         self.own(self.bus.subscribe(key_expr, on_sample))
 

@@ -1,10 +1,14 @@
 """The recorder: every publication under ``saguri/@v1/**`` -> one run file (MCAP).
 
-Every publication reaches the loop undecoded, with its receive time, in receive-time order
-(``subscribe_raw``); the loop writes it. The run file's metadata holds the versions, the merged
-configuration (and the TOML file's text), the base seed and model file hash; the end record
-adds the seeds and model ids seen. Each model id seen on the bus is fetched once from inference
-(``ModelQuery``) and attached. SIGTERM/SIGINT: the queue is drained and the file finished.
+Every publication is written, undecoded, with its receive time, in receive-time order, on the
+bus's delivery thread as it arrives (``subscribe_raw(inline=True)``): nothing waits in a queue
+between the bus and the writer, so a killed recorder loses only the open chunk (at most
+``chunk_kb``, closed once older than ``flush_s``). The loop closes an idle open chunk on time
+and fetches models; one lock orders its writes with the delivery thread's. The run file's
+metadata holds the versions, the merged configuration (and the TOML file's text), the base seed
+and model file hash; the end record adds the seeds and model ids seen. Each model id seen on the
+bus is fetched once from inference (``ModelQuery``) and attached. SIGTERM/SIGINT: the file is
+finished.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import logging
 import os
 import platform
 import socket
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,7 +51,7 @@ class RecorderSection:
     flush_s: Annotated[float, POSITIVE_SECONDS] = 0.2  # ... closed after this long
     rotate_mb: Annotated[int, COUNT] = 1024  # continue in <stem>.1.mcap past this (0: never)
     compression: Compression = "zstd"
-    queue_size: Annotated[int, QUEUE_SIZE] = 65536  # messages between zenoh and the writer
+    queue_size: Annotated[int, QUEUE_SIZE] = 65536  # the loop's inbox (publications skip it)
     fetch_models: bool = True  # attach each model seen (asked of inference)
     # heartbeats kept per service instance (0: all), see throttle
     status_period_s: Annotated[float, SECONDS] = 10.0
@@ -107,6 +112,7 @@ class Recorder(Service):
         self.config_file, self.sets = config_file, list(sets)
         self.throttle = StatusThrottle(rc.status_period_s)
         self.writer: RunWriter | None = None
+        self._writing = threading.Lock()  # the writer: delivery thread(s) and the loop
         self._models: dict[str, dict] = {}  # model id -> {"robot", "tries", "next"}
         self.seeds: dict[str, int] = {}
 
@@ -147,17 +153,27 @@ class Recorder(Service):
                                 compression=rc.compression, rotate_bytes=rc.rotate_mb * 2**20,
                                 flush_s=rc.flush_s)
         for expr in rc.keys:
-            self.subscribe_raw(expr, self._record)
+            self.subscribe_raw(expr, self._record, inline=True)
         if self.writer.segment:
             log.warning("run %s already has files: continuing as segment %d in %s (nothing "
                         "overwritten)", self.run_id, self.writer.segment, self.writer.paths[0])
         log.info("recording %s to %s", ", ".join(rc.keys), self.writer.paths[0])
 
     def _record(self, key: str, payload: bytes, t_ns: int) -> None:
-        if not self.throttle.keep(key, payload, t_ns):
-            self.counters["heartbeats_skipped"] += 1
-            return
-        self.writer.write(key, payload, t_ns)
+        """One publication, on the delivery thread: written at once (the open chunk closed
+        when full or older than ``flush_s``), then noted for the end record and models."""
+        with self._writing:
+            if self.writer is None:  # delivered while the file is being finished
+                self.counters["not_recorded_closing"] += 1
+                return
+            if not self.throttle.keep(key, payload, t_ns):
+                self.counters["heartbeats_skipped"] += 1
+                return
+            self.writer.write(key, payload, t_ns)
+            self.writer.maybe_flush()
+        self._note(key, payload)  # (calls of _record never overlap: subscribe_raw)
+
+    def _note(self, key: str, payload: bytes) -> None:
         self.counters["recorded"] += 1
         self.counters["recorded_bytes"] += len(payload)
         try:
@@ -183,9 +199,11 @@ class Recorder(Service):
                 self._models[mid] = {"robot": parsed.robot, "tries": 0, "next": 0.0}
 
     def tick(self) -> None:
-        self.writer.maybe_flush()
+        with self._writing:  # no publication arriving: the open chunk still closes on time
+            self.writer.maybe_flush()
+            models = list(self._models.items())
         now = time.monotonic()
-        for mid, st in self._models.items():
+        for mid, st in models:
             if st.get("done") or st["tries"] >= 20 or now < st["next"]:
                 continue
             self._fetch_model(mid, st)
@@ -206,20 +224,23 @@ class Recorder(Service):
         for a in (*reply.phi, reply.beta, reply.weights, reply.n_features):
             h.update(a.tobytes())
         h.update(json.dumps(reply.lam).encode())
-        self.writer.add_model(mid, encode(reply), {
-            "sha256": h.hexdigest(), "modalities": list(reply.modalities),
-            "n_categories": int(reply.beta.shape[0]) - 1, "lam": reply.lam,
-            "action_modality": dict(reply.action_modality)})
+        payload = encode(reply)
+        with self._writing:
+            self.writer.add_model(mid, payload, {
+                "sha256": h.hexdigest(), "modalities": list(reply.modalities),
+                "n_categories": int(reply.beta.shape[0]) - 1, "lam": reply.lam,
+                "action_modality": dict(reply.action_modality)})
         st["done"] = True
         self.counters["models_attached"] += 1
 
     def teardown(self) -> None:
         if self.writer is None:
             return
-        self.drain()  # subscriptions are gone: write what is still queued
-        paths = self.writer.close({"seeds": self.seeds,
-                                   "dropped": self.counters["inbox_overflow"],
-                                   "recorder_counters": dict(self.counters)})
+        self.drain()  # subscriptions are gone: what the loop still holds (no publications)
+        with self._writing:
+            writer, self.writer = self.writer, None
+            paths = writer.close({"seeds": dict(self.seeds),
+                                  "dropped": self.counters["inbox_overflow"],
+                                  "recorder_counters": dict(self.counters)})
         log.info("run %s finished: %d messages in %s", self.run_id, self.counters["recorded"],
                  ", ".join(map(str, paths)))
-        self.writer = None
