@@ -1,6 +1,16 @@
 """Recorder SIGKILLed at random while a steady stream is published: per round one run, one
 kill, one restart on the same run id (a new segment), a clean stop, `saguri recover`, then
-the plain `mcap` reader on the result. Measures what was lost against the open chunk."""
+the plain `mcap` reader on the result. Measures what was lost against the open chunk.
+
+Lost: a stream message published before the kill (after the first one the killed recorder
+kept) that is not in its segment. The recorder writes each message as the bus delivers it, so
+a lost message was either in the open chunk (delivered, not yet closed into the file) or still
+on its way (published less than one delivery latency before the kill: the round's largest
+receive time - publish time among the messages it kept). What was in the open chunk is then
+checked against what an open chunk can hold: at most ``chunk_bytes``, its first message
+received less than ``flush_s`` (+ the loop's tick, which closes an idle chunk) before the
+kill, and nothing kept after a lost message on the same key (a hole is never the open chunk;
+keys are compared one by one: zenoh orders per key, priorities reorder across keys)."""
 
 from __future__ import annotations
 
@@ -22,7 +32,8 @@ TICK_S = 0.05  # the recorder's loop period: an open chunk is closed at most thi
 
 class Stream:
     """Publishes ``rate`` messages/s from a thread (every 10th a 49 KB look, the rest a small
-    bag), each with a unique sequence number; remembers when each one was sent."""
+    bag), each with a unique sequence number and its publish time in the header (``stamp_ns``,
+    so a recorded message tells its delivery latency); remembers when each one was sent."""
 
     def __init__(self, bus, rate: float):
         from shared.contract import encode, keys
@@ -37,7 +48,7 @@ class Stream:
         self._bag = m.Features(header=m.header(ROBOT, "bench/stream", 1, 0), object_id="o1",
                                action="grasp", modality="h", counts=np.arange(50))
         self._encode = encode
-        self.sent: list[tuple[float, int, int]] = []  # (monotonic time, seq, bytes)
+        self.sent: list[tuple[float, int, int, int]] = []  # (monotonic time, seq, bytes, key)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -49,9 +60,10 @@ class Stream:
         while not self._stop.is_set():
             msg = self._look if seq % 10 == 0 else self._bag
             msg.header.seq = seq
+            msg.header.stamp_ns = time.time_ns()
             payload = self._encode(msg)
-            self.bus.publish(self.keys[msg is self._bag], payload)
-            self.sent.append((time.monotonic(), seq, len(payload)))
+            self.bus.publish(self.keys[msg is self._bag], payload)  # then it counts as sent
+            self.sent.append((time.monotonic(), seq, len(payload), int(msg is self._bag)))
             seq += 1
             t_next += self.period
             self._stop.wait(max(0.0, t_next - time.monotonic()))
@@ -101,6 +113,7 @@ def one_round(procs, bus, stream: Stream, endpoint: str, tmp: Path, r: int, rng:
              "--set", "recorder.fetch_models=false", "--set", "bus.heartbeat_s=1"]
     rec = procs.start(f"recorder-{r}", *flags)
     _wait_recorder(bus, stream.keys, up=True)
+    t_up = time.monotonic()
     delay = rng.uniform(0.3, 2.0)  # the fault: a kill at a random moment
     time.sleep(delay)
     t_kill = time.monotonic()
@@ -118,10 +131,8 @@ def one_round(procs, bus, stream: Stream, endpoint: str, tmp: Path, r: int, rng:
     out = tmp / f"{run_id}.recovered.mcap"
     plain = _plain_count(out) if recover.returncode == 0 else None
     records, reader = read_run(path)
-    seg0 = {_seq(x) for x in reader.files[0].records()} - {None}
-    sent = [s for s in stream.sent if s[0] < t_kill and seg0 and s[1] >= min(seg0)]
-    lost = [s for s in sent if s[1] not in seg0]
-    holes = [s for s in lost if s[1] < max(seg0)] if seg0 else []
+    kept = {x.sequence: (x.log_time_ns - x.publish_time_ns) / 1e9
+            for x in reader.files[0].records() if x.key in stream.keys}
     n_ours = len(records)
     return {
         "run": run_id, "kill_after_s": round(delay, 2),
@@ -129,17 +140,39 @@ def one_round(procs, bus, stream: Stream, endpoint: str, tmp: Path, r: int, rng:
         "segments": [(s["segment"], s["finished"]) for s in reader.segments],
         "recover_rc": recover.returncode, "plain_before_recover": plain_before is not None,
         "plain_read": plain is not None and plain == (n_ours, n_ours), "messages": n_ours,
-        "seg0_messages": len(seg0), "lost": len(lost), "holes": len(holes),
-        "lost_bytes": sum(s[2] for s in lost),
-        "lost_window_s": round(t_kill - min(s[0] for s in lost), 3) if lost else 0.0,
+        "seg0_messages": len(kept),
+        **losses(stream.sent, t_up, t_kill, kept, chunk_kb * 1024, flush_s),
         "truncated": reader.truncations[0] if reader.truncations else ""}
 
 
-def _seq(record) -> int | None:
-    """The stream's sequence number of a record (None for other publishers' messages)."""
-    if not record.key.startswith(f"saguri/@v1/{ROBOT}/") or "/status/" in record.key:
-        return None
-    return record.sequence
+def losses(sent: list[tuple[float, int, int, int]], t_up: float, t_kill: float,
+           kept: dict[int, float], chunk_bytes: int, flush_s: float) -> dict:
+    """What a kill at ``t_kill`` lost of the stream (``sent``: (time published, seq, bytes,
+    key)), given the messages the killed recorder kept (``kept``: seq -> delivery latency in
+    s), and whether it was no more than the open chunk (module docstring)."""
+    first = min(kept) if kept else next((x[1] for x in sent if x[0] >= t_up), None)
+    window = [x for x in sent if x[0] < t_kill and first is not None and x[1] >= first]
+    lost = [x for x in window if x[1] not in kept]
+    last_kept: dict[int, int] = {}
+    for x in window:
+        if x[1] in kept:
+            last_kept[x[3]] = max(last_kept.get(x[3], -1), x[1])
+    holes = [x for x in lost if x[1] < last_kept.get(x[3], -1)]
+    latency = max(kept.values(), default=0.0)
+    in_flight = [x for x in lost if x[0] > t_kill - latency and x not in holes]
+    open_chunk = [x for x in lost if x not in in_flight and x not in holes]
+    open_bytes = sum(x[2] for x in open_chunk)
+    open_age = t_kill - min(x[0] for x in open_chunk) if open_chunk else 0.0
+    lats = sorted(kept.values())
+    return {
+        "lost": len(lost), "holes": len(holes), "lost_bytes": sum(x[2] for x in lost),
+        "lost_window_s": round(t_kill - min(x[0] for x in lost), 3) if lost else 0.0,
+        "in_flight": len(in_flight), "open_chunk": len(open_chunk),
+        "open_chunk_bytes": open_bytes, "open_chunk_age_s": round(open_age, 3),
+        "latency_ms": {"median": round(1e3 * lats[len(lats) // 2], 1) if lats else None,
+                       "max": round(1e3 * latency, 1)},
+        "within_open_chunk": not holes and open_bytes <= chunk_bytes
+        and open_age <= flush_s + TICK_S + latency}
 
 
 def recorder_kills(args, procs, endpoint: str, tmp: Path) -> dict:
@@ -157,19 +190,20 @@ def recorder_kills(args, procs, endpoint: str, tmp: Path) -> dict:
                                         args.chunk_kb, args.flush_s))
                 x = rounds[-1]
                 print(f"  {x['run']}: killed after {x['kill_after_s']} s, lost {x['lost']} "
-                      f"({x['lost_bytes']} B, {x['lost_window_s']} s), plain reader "
+                      f"({x['lost_bytes']} B, {x['lost_window_s']} s; open chunk "
+                      f"{x['open_chunk']}, on the way {x['in_flight']}, holes {x['holes']}), "
+                      f"plain reader "
                       f"{'ok' if x['plain_read'] else 'FAILED'}", flush=True)
         finally:
             stream.stop()
     max_msg = max(s[2] for s in stream.sent)
     chunk = args.chunk_kb * 1024
-    window = args.flush_s + TICK_S
-    for x in rounds:
-        x["within_open_chunk"] = (x["holes"] == 0 and x["lost_bytes"] <= chunk + max_msg
-                                  and x["lost_window_s"] <= window + 0.05)
     lost = [x["lost"] for x in rounds]
+    from services.bench.load import load_average
+
     return {
-        "kills": len(rounds), "rate_msgs_per_s": args.stream_rate, "chunk_bytes": chunk,
+        "kills": len(rounds), "load": args.load, "load_average": load_average(),
+        "rate_msgs_per_s": args.stream_rate, "chunk_bytes": chunk,
         "flush_s": args.flush_s, "max_message_bytes": max_msg,
         "plain_readable_after_recover": sum(x["plain_read"] for x in rounds),
         "plain_readable_before_recover": sum(x["plain_before_recover"] for x in rounds),
@@ -180,6 +214,11 @@ def recorder_kills(args, procs, endpoint: str, tmp: Path) -> dict:
         "lost_median": statistics.median(lost) if lost else 0, "lost_max": max(lost, default=0),
         "lost_bytes_max": max((x["lost_bytes"] for x in rounds), default=0),
         "lost_window_s_max": max((x["lost_window_s"] for x in rounds), default=0.0),
+        "in_flight_max": max((x["in_flight"] for x in rounds), default=0),
+        "open_chunk_max": max((x["open_chunk"] for x in rounds), default=0),
+        "open_chunk_bytes_max": max((x["open_chunk_bytes"] for x in rounds), default=0),
+        "open_chunk_age_s_max": max((x["open_chunk_age_s"] for x in rounds), default=0.0),
+        "latency_ms_max": max((x["latency_ms"]["max"] for x in rounds), default=0.0),
         "truncated_reported": sum(bool(x["truncated"]) for x in rounds),
         "rounds": rounds}
 
@@ -203,7 +242,8 @@ def wait_router(endpoint: str, robot: str, timeout: float = 60.0) -> None:
 
 def print_kills(k: dict) -> None:
     print(f"recorder SIGKILLed {k['kills']} times at random ({k['rate_msgs_per_s']:g} msgs/s, "
-          f"chunks {k['chunk_bytes'] // 1024} KiB / {k['flush_s']} s): readable by the "
+          f"chunks {k['chunk_bytes'] // 1024} KiB / {k['flush_s']} s; --load {k['load']}, "
+          f"load average {k['load_average']} at the end): readable by the "
           f"plain mcap reader after saguri recover {k['plain_readable_after_recover']}/"
           f"{k['kills']} (before: {k['plain_readable_before_recover']}/{k['kills']}); "
           f"overwritten {k['overwritten']}; restarted as a second segment "
@@ -213,6 +253,11 @@ def print_kills(k: dict) -> None:
           f"{k['lost_bytes_max']} B, sent within {k['lost_window_s_max']} s before the "
           f"kill), holes {k['holes']}; within the open chunk "
           f"{k['within_open_chunk']}/{k['kills']}")
+    print(f"of which in the open chunk: max {k['open_chunk_max']} messages, "
+          f"{k['open_chunk_bytes_max']} B (chunk {k['chunk_bytes']} B), opened "
+          f"{k['open_chunk_age_s_max']} s before the kill (flush_s {k['flush_s']} + tick "
+          f"{TICK_S} + latency); still on the way: max {k['in_flight_max']} (delivery "
+          f"latency max {k['latency_ms_max']} ms)")
 
 
 def run_kills(args) -> dict:

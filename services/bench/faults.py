@@ -14,8 +14,11 @@ queries answered ok during the fuzzing, the episode after it, and what each serv
 
 --recorder-kills N: the recorder SIGKILLed at a random moment in each of N runs of a steady
 stream, restarted on the same run id, stopped, `saguri recover`ed (``services.bench.
-fault_recorder``): runs the plain `mcap` reader reads, runs overwritten, messages lost per kill
-against the open chunk (bytes <= chunk size + one message, age <= flush_s + the loop's tick).
+fault_recorder``): runs the plain `mcap` reader reads, runs overwritten, messages lost per kill:
+those still on their way (published within one delivery latency of the kill) and those that were
+in the open chunk, checked against what it can hold (<= chunk size, opened <= flush_s + the
+loop's tick + the latency before the kill, no message kept after a lost one on its key).
+--load N runs N CPU burners beside it (the JSON records N and the load average).
 
 --flood: plan queries at --factor (10) x the planner's capacity beside live episodes for
 --seconds (60) (``services.bench.flood``): live decisions against their unflooded rate, every
@@ -33,6 +36,8 @@ import subprocess
 import tempfile
 import time
 from pathlib import Path
+
+from services.bench.load import add_load_argument, check_load, cpu_load
 
 HELP = ("fault tolerance: fuzzed payloads on every key and query of a running stack (--fuzz), "
         "recorder kills (--recorder-kills), a query flood (--flood), planner kills "
@@ -71,6 +76,7 @@ def add_arguments(p) -> None:
     p.add_argument("--model", default="", help="model directory (default: train one)")
     p.add_argument("--data", default="", help="experiment-1 data (default: the usual place)")
     p.add_argument("--out", default=None, help="also write the numbers as JSON here")
+    add_load_argument(p)
 
 
 def _tls_cfg(certs: Path, who: str) -> list[str]:
@@ -271,6 +277,11 @@ def _summary(r: dict) -> dict:
 
 
 def run(args) -> int:
+    with cpu_load(check_load(args.load)):
+        return _run(args)
+
+
+def _run(args) -> int:
     out: dict = {}
     if args.recorder_kills:
         from services.bench.fault_recorder import print_kills, run_kills

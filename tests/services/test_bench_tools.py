@@ -1,4 +1,5 @@
-"""The benchmarks' helpers: CPU burners that stop, the power-law fit, argument checks."""
+"""The benchmarks' helpers: CPU burners that stop, the power-law fit, argument checks, what
+a recorder kill lost against the open chunk."""
 
 import os
 
@@ -55,3 +56,42 @@ def test_robot_counts():
     for bad in ("", "0", "1,x", "65", "-2"):
         with pytest.raises(ValueError, match="--robots"):
             parse_robots(bad)
+
+
+def _stream(n=20, every_s=0.01, size=1000, keys=(0,)):
+    """(time published, seq, bytes, key) of a stream of n messages."""
+    return [(i * every_s, i, size, keys[i % len(keys)]) for i in range(n)]
+
+
+def test_recorder_kill_losses_are_checked_against_the_open_chunk():
+    from services.bench.fault_recorder import losses
+
+    sent, t_kill = _stream(), 0.195
+    kept = {i: 0.002 for i in range(15)}
+    x = losses(sent, 0.0, t_kill, kept, 8192, 0.2)  # 15..19: 5 KB opened 45 ms before
+    assert (x["lost"], x["open_chunk"], x["in_flight"], x["holes"]) == (5, 5, 0, 0)
+    assert x["open_chunk_bytes"] == 5000 and x["open_chunk_age_s"] == 0.045
+    assert x["within_open_chunk"] and x["latency_ms"]["max"] == 2.0
+    slow = kept | {3: 0.02}  # one message took 20 ms: the last two may still be on the way
+    y = losses(sent, 0.0, t_kill, slow, 8192, 0.2)
+    assert (y["open_chunk"], y["in_flight"], y["open_chunk_bytes"]) == (3, 2, 3000)
+    hole = {k: v for k, v in kept.items() if k != 7}
+    assert losses(sent, 0.0, t_kill, hole, 8192, 0.2)["holes"] == 1
+    assert not losses(sent, 0.0, t_kill, hole, 8192, 0.2)["within_open_chunk"]
+    backlog = {i: 0.002 for i in range(5)}  # 15 messages behind: more than a chunk holds
+    assert not losses(sent, 0.0, t_kill, backlog, 8192, 0.2)["within_open_chunk"]
+    old = losses(sent, 0.0, t_kill, backlog, 65536, 0.05)  # fits, but older than flush_s
+    assert old["open_chunk_age_s"] == 0.145 and not old["within_open_chunk"]
+    none = losses(sent, 0.0, t_kill, {}, 65536, 0.1)  # all since it came up, none kept
+    assert none["lost"] == 20 and not none["within_open_chunk"]
+
+
+def test_a_loss_on_one_key_is_no_hole_when_another_key_overtook_it():
+    from services.bench.fault_recorder import losses
+
+    sent = _stream(keys=(0, 1))  # zenoh orders per key only
+    kept = {i: 0.002 for i in [*range(13), 14]}
+    x = losses(sent, 0.0, 0.195, kept, 8192, 0.2)
+    assert (x["lost"], x["holes"], x["open_chunk"]) == (6, 0, 6) and x["within_open_chunk"]
+    kept = {i: 0.002 for i in [*range(13), 14, 15]}  # 13 lost but 15 on its key kept
+    assert losses(sent, 0.0, 0.195, kept, 8192, 0.2)["holes"] == 1
