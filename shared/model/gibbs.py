@@ -137,14 +137,17 @@ class Chain(NamedTuple):
     gamma: float
     log_likelihood: float
     trace: np.ndarray  # joint log-likelihood per sweep
+    states: np.ndarray  # z after every sweep (run_chain's `record`; no rows otherwise)
 
 
 @njit(cache=True)
 def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0, kc,
-              n_iter, n_burnin, lam, gamma, resample, prior, use_blocks):
+              n_iter, n_burnin, lam, gamma, resample, prior, use_blocks, record=False):
     """A whole chain. `prior` = (a_gamma, b_gamma, a_lam, b_lam). Returns the state of highest
-    joint log-likelihood after burn-in: (z, beta, beta_u, lam, gamma, ll, trace); z is None-like
-    (size 0) when the `kc` category slots did not suffice."""
+    joint log-likelihood after burn-in: (z, beta, beta_u, lam, gamma, ll, trace, states); z is
+    None-like (size 0) when the `kc` category slots did not suffice. `states` holds z after
+    every sweep when `record` (for checking the sampler against an exact posterior), else it
+    has no rows."""
     np.random.seed(seed)
     rs = new_state(seed)
     n_obj = obj_start.size - 1
@@ -186,13 +189,14 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
     n_per_obj = obj_start[1:] - obj_start[:-1]
     blk = np.empty(max(n_per_obj.max(), 1), np.int64)
     trace = np.full(n_iter, -np.inf)
+    states = np.empty((n_iter if record else 0, z.size), np.int64)
     best_ll = -np.inf
     best = (z.copy(), beta.copy(), beta_u[0], lam, gamma)
     for it in range(n_iter):
         nact = token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nact,
                            beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs)
         if nact < 0:
-            return np.empty(0, np.int64), beta, 0.0, lam, gamma, -np.inf, trace
+            return np.empty(0, np.int64), beta, 0.0, lam, gamma, -np.inf, trace, states
         if use_blocks:
             nact = block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k,
                                inv, act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow,
@@ -204,7 +208,9 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
         ll = joint_loglik(n_jk, n_wk, n_km, act, nact, beta, lam, word_mod, vsz, lgw, wrow,
                           lgd, drow)
         trace[it] = ll
+        if record:
+            states[it] = z
         if it >= n_burnin and ll > best_ll:
             best_ll = ll
             best = (z.copy(), beta.copy(), beta_u[0], lam, gamma)
-    return best[0], best[1], best[2], best[3], best[4], best_ll, trace
+    return best[0], best[1], best[2], best[3], best[4], best_ll, trace, states

@@ -59,8 +59,9 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
                 act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow, lgd, drow,
                 lp, ll, cand, cnt, words, blk, rs):
     """Relabel all of object j's features of category k at once (the CRF dish step for the
-    union of j's tables serving k): among k, the live categories j does not use, and a fresh
-    one, with weight Γ(lam β + n)/Γ(lam β) times the Dirichlet-multinomial of the block.
+    union of j's tables serving k): among k, the live categories j does not use, and a new
+    one, with weight Γ(lam β + n)/Γ(lam β) times the Dirichlet-multinomial of the block (for a
+    new category, times U / β: see below). Each object's blocks are visited in a random order.
     `lgw[wrow[m], n]` = lgamma(n + alpha_m), `lgd[drow[m], n]` = lgamma(n + V_m alpha_m)."""
     kc = beta.size
     n_mod = vsz.size
@@ -72,6 +73,11 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             if n_jk[j, act[a]] > 0:
                 used[nu] = act[a]
                 nu += 1
+        # a uniformly random order of j's blocks: the slot order in `act` follows the labels,
+        # which the moves change, and such a scan would not leave the posterior invariant
+        for u in range(nu - 1, 0, -1):
+            i = min(int(uniform(rs) * (u + 1)), u)
+            used[u], used[i] = used[i], used[u]
         for u in range(nu):
             k = used[u]
             n_blk = n_jk[j, k]
@@ -121,15 +127,25 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
                         n = n_km[cand[c], m]
                         ll[c] -= lgd[r, n + cm] - lgd[r, n]
                     fll -= lgd[r, cm] - lgd[r, 0]
+            # A category holding no feature but the block's is a new one: its stick b U (U:
+            # the mass of all categories unused once the block is out) is an auxiliary draw
+            # b ~ Beta(1, gamma), and the weight of "new" is (U / (b U)) Γ(lam b U + n)/Γ(lam b U)
+            # (the 1/b from the stick's Dir(0, ..., gamma) density and the Jacobian; for n = 1
+            # it is the token step's lam beta_u). If k itself is such a category, its stick
+            # is that auxiliary draw (Neal's algorithm 8) and no other new one is offered.
+            alone = n_k[k] == 0
             for c in range(nc):
                 lb = lam * beta[cand[c]]
                 lp[c] = math.lgamma(lb + n_blk) - math.lgamma(lb) + ll[c]
+                if alone and cand[c] == k:
+                    lp[c] += math.log((beta[k] + beta_u[0]) / beta[k])
             fresh = -1
-            if nact < kc:
+            if nact < kc and not alone:
                 b_new = np.random.beta(1.0, gamma) * beta_u[0]
                 lb = lam * b_new
                 cand[nc] = -1
-                lp[nc] = math.lgamma(lb + n_blk) - math.lgamma(lb) + fll
+                lp[nc] = (math.log(beta_u[0] / b_new) + math.lgamma(lb + n_blk)
+                          - math.lgamma(lb) + fll)
                 fresh = nc
                 nc += 1
             c = _sample_log(lp, nc, rs)

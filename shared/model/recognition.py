@@ -8,7 +8,10 @@ alternates
   1. z | pi: every feature independently, p(k) ∝ pi_k phi^m_k(x);
   2. a block move with pi integrated out: all features of category k move at once to k or
      to a category the object does not use, p ∝ Γ(lam β + n_b)/Γ(lam β) Π phi (mixing
-     between single-category explanations of the whole object);
+     between single-category explanations of the whole object). Each block is one Gibbs
+     update of its label; the blocks are visited once per sweep in a uniformly random
+     order. The order must not depend on the labels: the moves change the labels, and a
+     label-ordered scan biases the posterior towards low-index categories;
   3. pi | z ~ Dir(lam beta + n).
 Each kept sample contributes the Rao-Blackwellised particle w = (n + lam beta)/(n + lam) (the
 predictive category mixture); the posterior is their mean (over one chain, or the pooled
@@ -186,6 +189,12 @@ def recognize_kernel(seed, counts, logphi, lam, beta, n_burnin, n_samples, thin,
                 if nk[k] > 0:
                     used[nu] = k
                     nu += 1
+            # visit the blocks in a uniformly random order: an order that follows the labels
+            # (which the moves change) would not leave the posterior invariant
+            for t in range(nu - 1, 0, -1):
+                s, x = step(s)
+                i = min(int(x * (t + 1)), t)
+                used[t], used[i] = used[i], used[t]
             for t in range(nu):
                 k = used[t]
                 nb = nk[k]
