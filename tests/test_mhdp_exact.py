@@ -104,6 +104,55 @@ def test_partition_prior_equals_the_franchise_by_brute_force():
             math.log(brute_partition_prior(tuple(z), TOK_OBJ)), rel=1e-10)
 
 
+def _big_int_prior(n_jk: np.ndarray, lam: int = 1) -> float:
+    """log p(z) for an integer lam and gamma = 1 in exact integer arithmetic: the sum over the
+    table counts of prod_jk s(n_jk, m_jk) lam^m_jk * prod_k (m_.k - 1)! / M! over
+    prod_j lam (lam + 1) ... (lam + n_j - 1)."""
+    def stirling_row(n):  # s(n, t) lam^t for t = 0..n: the coefficients of prod (x + i)
+        row = [1]
+        for i in range(n):
+            row = [i * a + lam * b for a, b in zip(row + [0], [0] + row, strict=True)]
+        return row
+
+    def conv(a, b):
+        out = [0] * (len(a) + len(b) - 1)
+        for i, x in enumerate(a):
+            for j, y in enumerate(b):
+                out[i + j] += x * y
+        return out
+
+    top = [1]
+    for k in range(n_jk.shape[1]):
+        tables = [1]
+        for n in n_jk[:, k]:
+            if n:
+                tables = conv(tables, stirling_row(int(n)))
+        top = conv(top, [0] + [tables[m] * math.factorial(m - 1) for m in range(1, len(tables))])
+    num, tail = 0, 1  # sum_M D(M) (M_max)! / M!
+    for m in range(len(top) - 1, -1, -1):
+        num += top[m] * tail
+        tail *= max(m, 1)
+    den = math.factorial(len(top) - 1) * math.prod(math.prod(range(lam, lam + int(n)))
+                                                   for n in n_jk.sum(axis=1))
+    return math.log(num) - math.log(den)
+
+
+def test_partition_prior_on_large_counts_equals_integer_arithmetic():
+    """Counts of the size the real data has (log weights spanning thousands of nats)."""
+    n_jk = np.array([[180, 3, 0], [0, 150, 7], [40, 0, 220], [1, 0, 90]])
+    assert log_partition_prior(n_jk, 1.0, 1.0) == pytest.approx(_big_int_prior(n_jk), abs=1e-8)
+    # the order of the categories and objects does not matter
+    assert log_partition_prior(n_jk[::-1, [2, 0, 1]], 1.0, 1.0) == pytest.approx(
+        _big_int_prior(n_jk), abs=1e-8)
+    # categories shared by many objects: Γ(m) at m = 640 tables is 1500 nats above the
+    # weights that matter (a plain scaled convolution loses them: -83.6 here)
+    n_jk = np.array([[80, 0]] * 8 + [[0, 30], [5, 20]])
+    assert log_partition_prior(n_jk, 1.0, 1.0) == pytest.approx(_big_int_prior(n_jk), abs=1e-8)
+    n_jk = np.array([[60, 0], [60, 0], [60, 0], [0, 60]])  # many tables per object
+    assert log_partition_prior(n_jk, 1e4, 1.0) == pytest.approx(_big_int_prior(n_jk, 10_000),
+                                                                 abs=1e-8)
+
+
 def test_partition_prior_sums_to_one():
     obj = np.array([0, 0, 1, 1, 1])
     total = 0.0

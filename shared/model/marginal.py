@@ -14,7 +14,7 @@ weighted by prod (size - 1)!), with m_jk tables of object j serving category k:
 
 the probability of the partition of the features into categories (labels unordered). The data
 term is the Dirichlet-multinomial per category and modality. The sum over table counts is
-done exactly by log-space convolutions.
+done by log-space convolutions (exact up to tails far below every peak).
 """
 
 from __future__ import annotations
@@ -37,40 +37,62 @@ def log_stirling_first(n_max: int) -> np.ndarray:
     return table
 
 
-def _log_convolve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """log of the convolution of exp(a) and exp(b) (terms > 700 nats below a peak vanish)."""
-    ma, mb = a.max(), b.max()
-    with np.errstate(divide="ignore"):
-        return np.log(np.convolve(np.exp(a - ma), np.exp(b - mb))) + ma + mb
+def _trim(v: np.ndarray, depth: float = 60.0) -> np.ndarray:
+    """Drop the tail beyond the peak where log-weights are `depth` nats below it."""
+    keep = np.flatnonzero(v > v.max() - depth)
+    return v[: keep[-1] + 1]
+
+
+def _log_convolve(a: np.ndarray, b: np.ndarray, kernel=None) -> np.ndarray:
+    """out[t] = log sum_{i + j = t} exp(a[i] + b[j] (+ kernel(i, j))), exactly in log space."""
+    pair = a[:, None] + b[None, :]
+    if kernel is not None:
+        pair = pair + kernel(np.arange(a.size)[:, None], np.arange(b.size)[None, :])
+    out = np.full(a.size + b.size - 1, -np.inf)
+    for i in range(a.size):  # anti-diagonals, one row at a time
+        out[i:i + b.size] = np.logaddexp(out[i:i + b.size], pair[i])
+    return out
+
+
+def _log_beta(i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """log B(i, j) = log Γ(i)Γ(j)/Γ(i + j) for table counts (0 where either is 0)."""
+    with np.errstate(invalid="ignore"):
+        return np.where((i > 0) & (j > 0),
+                        gammaln(np.maximum(i, 1)) + gammaln(np.maximum(j, 1))
+                        - gammaln(np.maximum(i + j, 1)), 0.0)
 
 
 def log_partition_prior(n_jk: np.ndarray, lam: float, gamma: float,
                         stirling: np.ndarray | None = None) -> float:
     """log p(z) of the features' partition into categories, from the (objects, categories)
-    counts n_jk (columns that are all zero are ignored)."""
+    counts n_jk (columns that are all zero are ignored).
+
+    Per category, the object-level weights prod_j s(n_jk, m_jk) lam^m_jk are convolved over
+    objects into A_k(m_.k); over categories, D(M) = sum prod_k A_k(m_k) Γ(m_k) / Γ(M) is built
+    one category at a time with the factor B(M', m) = Γ(M')Γ(m)/Γ(M' + m) <= 1, so no term
+    grows on the way; p(z) ∝ gamma^K sum_M D(M) Γ(M)Γ(gamma)/Γ(gamma + M). Every weight falls
+    off fast beyond its peak in m; tails 60 nats below the peak are dropped."""
     n_jk = np.asarray(n_jk, dtype=np.int64)
     n_jk = n_jk[:, n_jk.sum(axis=0) > 0]
     if stirling is None:
         stirling = log_stirling_first(int(n_jk.max()))
     log_lam = np.log(lam)
-    total = None
+    top = None
     for k in range(n_jk.shape[1]):
-        tables = None  # log sum over the m_jk of object-level weights, indexed by m_.k
+        tables = None  # log A_k(m), m = 0, 1, ...
         for n in n_jk[:, k][n_jk[:, k] > 0]:
-            row = stirling[n, :n + 1] + np.arange(n + 1) * log_lam
-            tables = row if tables is None else _log_convolve(tables, row)
-        m = np.arange(tables.size)
-        with np.errstate(invalid="ignore"):
-            weighted = np.where(m > 0, tables + gammaln(np.maximum(m, 1)), -np.inf)
-        weighted += np.log(gamma)
-        total = weighted if total is None else _log_convolve(total, weighted)
-    m_all = np.arange(total.size)
-    top = total + gammaln(gamma) - gammaln(gamma + m_all)
-    finite = np.isfinite(top)
-    log_sum = np.logaddexp.reduce(top[finite])
+            row = _trim(stirling[n, :n + 1] + np.arange(n + 1) * log_lam)
+            tables = row if tables is None else _trim(_log_convolve(tables, row))
+        top = tables if top is None else _trim(_log_convolve(top, tables, _log_beta))
+    m_all = np.arange(top.size)
+    with np.errstate(invalid="ignore"):
+        terms = np.where(m_all > 0, top + gammaln(np.maximum(m_all, 1)) + gammaln(gamma)
+                         - gammaln(gamma + m_all), -np.inf)
+    log_sum = np.logaddexp.reduce(terms[np.isfinite(terms)])
     n_j = n_jk.sum(axis=1)
     n_j = n_j[n_j > 0]
-    return float(log_sum + np.sum(gammaln(lam) - gammaln(lam + n_j)))
+    return float(n_jk.shape[1] * np.log(gamma) + log_sum
+                 + np.sum(gammaln(lam) - gammaln(lam + n_j)))
 
 
 def log_data(n_kw: np.ndarray, vocab_sizes, alpha) -> float:
