@@ -187,7 +187,7 @@ def _chains(use_blocks: bool, n_chains: int, n_iter: int) -> np.ndarray:
                         TOK_OBJ.copy(), 32, n_iter, 0, LAM, GAMMA, False,
                         np.ones(4), use_blocks, True)
         assert res[0].size, "category slots exhausted"
-        out.append(res[7])
+        out.append(res[8])
     return np.stack(out)  # (chains, sweeps, features)
 
 

@@ -44,7 +44,18 @@ def _claim(text: str, value, target: str, passed: bool) -> dict:
     return {"claim": text, "value": _jsonable(value), "target": target, "passed": bool(passed)}
 
 
-def kl_step_claims(steps: dict, one_mean: dict | None) -> list[dict]:
+LAZY_TOLERANCE = 0.01  # nats: lazy greedy's KL curve "overlaps" greedy's (paper Fig. 3)
+
+
+def kl_step_claims(steps: dict, one_mean: dict | None, fixed_first: dict | None = None,
+                   strict: bool = False) -> list[dict]:
+    """The paper's claims on the KL curves (Fig. 3), as restated for real observations.
+
+    Always: the one-action KL ordering by IG; greedy <= random average at every step; greedy's
+    first action at least as good as the best fixed first action (the same action for every
+    object, chosen in hindsight; `fixed_first`: its mean KL per action); greedy closer to the
+    per-object hindsight best than to the random average at step 1. `strict` (test bags drawn
+    from the model) adds greedy <= 1.2 x best + 0.02 at every step."""
     g = np.asarray(steps["greedy"])
     out = []
     if one_mean is not None:
@@ -57,7 +68,19 @@ def kl_step_claims(steps: dict, one_mean: dict | None) -> list[dict]:
         out.append(_claim("greedy <= random average at every step",
                           {"greedy": g, "random_average": r}, "all steps",
                           np.all(g <= r + TOL)))
-    if "best" in steps:
+    if fixed_first:
+        best_fixed = min(fixed_first, key=fixed_first.get)
+        out.append(_claim("greedy's first action <= the best fixed first action (in hindsight)",
+                          {"greedy": g[1], "best_fixed": fixed_first[best_fixed],
+                           "action": best_fixed}, "step 1",
+                          g[1] <= fixed_first[best_fixed] + TOL))
+    if "best" in steps and "random_average" in steps:
+        b, r = np.asarray(steps["best"]), np.asarray(steps["random_average"])
+        out.append(_claim("greedy closer to best than to random at step 1: "
+                          "greedy - best <= 0.5 (random - best)",
+                          {"greedy": g[1], "best": b[1], "random_average": r[1]}, "step 1",
+                          g[1] - b[1] <= 0.5 * (r[1] - b[1]) + TOL))
+    if strict and "best" in steps:
         b = np.asarray(steps["best"])
         out.append(_claim("greedy <= 1.2 x best + 0.02 at every step",
                           {"greedy": g, "bound": 1.2 * b + 0.02}, "all steps",
@@ -65,17 +88,36 @@ def kl_step_claims(steps: dict, one_mean: dict | None) -> list[dict]:
     return out
 
 
+def lazy_claims(steps: dict, evaluations: dict, same_choices: bool | None,
+                strict: bool = False) -> list[dict]:
+    """Lazy greedy's KL curve within LAZY_TOLERANCE of greedy's at every step with no more IG
+    evaluations; `strict` adds the same choices as greedy."""
+    g, lz = np.asarray(steps["greedy"]), np.asarray(steps["lazy_greedy"])
+    gap = float(np.max(np.abs(lz - g)))
+    out = [_claim(f"lazy greedy's KL within {LAZY_TOLERANCE} nats of greedy's at every step, "
+                  "no more IG evaluations", {"max_gap": gap, **evaluations},
+                  f"<= {LAZY_TOLERANCE} and <=",
+                  gap <= LAZY_TOLERANCE + TOL
+                  and evaluations["lazy_greedy"] <= evaluations["greedy"])]
+    if strict:
+        out.append(_claim("lazy greedy: same choices as greedy", same_choices, "same",
+                          bool(same_choices)))
+    return out
+
+
 def exp1_claims(r: dict) -> list[dict]:
+    """The claims checked by `saguri experiment exp1` (see kl_step_claims / lazy_claims);
+    the strict ones when the test bags were drawn from the model (test_from = "model")."""
+    strict = r.get("test_from") == "model"
     out = []
     if r.get("ari") is not None:
         out.append(_claim("ARI vs labels.csv >= 0.9", r["ari"], ">= 0.9", r["ari"] >= 0.9))
     acc = r["test_accuracy_all_modalities"]
     out.append(_claim("test accuracy with all modalities = 1", acc, "1.0", acc == 1.0))
-    out += kl_step_claims(r["kl_per_step"], r["kl_after_one_action_mean"])
-    ev = r["ig_evaluations"]
-    out.append(_claim("lazy greedy: same choices as greedy, no more IG evaluations",
-                      {"same_choices": r["greedy_equals_lazy"], **ev}, "same and <=",
-                      r["greedy_equals_lazy"] and ev["lazy_greedy"] <= ev["greedy"]))
+    fixed = (r.get("first_action_regret") or {}).get("fixed_action_kl")
+    out += kl_step_claims(r["kl_per_step"], r["kl_after_one_action_mean"], fixed, strict)
+    out += lazy_claims(r["kl_per_step"], r["ig_evaluations"], r.get("greedy_equals_lazy"),
+                       strict)
     return out
 
 
@@ -95,7 +137,8 @@ def synthetic_claims(r: dict) -> list[dict]:
 def summarize_seeds(runs: list[dict], claims_fn) -> dict:
     """Median over runs of every scalar used by the claims, and the claims on the medians."""
     med = {}
-    for key in ("ari", "test_accuracy_all_modalities", "lazy_saving", "ig_eval_ms_median"):
+    for key in ("ari", "test_accuracy_all_modalities", "lazy_saving", "ig_eval_ms_median",
+                "greedy_equals_lazy_fraction"):
         vals = [r[key] for r in runs if r.get(key) is not None]
         med[key] = float(np.median(vals)) if vals else None
     for key in ("kl_after_one_action_mean", "kl_auc", "ig_evaluations"):
@@ -104,6 +147,9 @@ def summarize_seeds(runs: list[dict], claims_fn) -> dict:
     med["kl_per_step"] = {k: np.median([r["kl_per_step"][k] for r in runs], axis=0).tolist()
                           for k in runs[0]["kl_per_step"]}
     med["greedy_equals_lazy"] = bool(np.median([r["greedy_equals_lazy"] for r in runs]) >= 0.5)
+    med["greedy_equals_lazy_runs"] = int(sum(bool(r["greedy_equals_lazy"]) for r in runs))
+    if "test_from" in runs[0]:
+        med["test_from"] = runs[0]["test_from"]
     if all(r.get("first_action_regret", {}).get("fixed_action_kl") for r in runs):
         regret = [r["first_action_regret"] for r in runs]
         med["first_action_regret"] = {

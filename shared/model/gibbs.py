@@ -137,6 +137,7 @@ class Chain(NamedTuple):
     gamma: float
     log_likelihood: float
     trace: np.ndarray  # joint log-likelihood per sweep
+    mains: np.ndarray  # (sweeps, objects): each object's main category slot after every sweep
     states: np.ndarray  # z after every sweep (run_chain's `record`; no rows otherwise)
 
 
@@ -144,10 +145,11 @@ class Chain(NamedTuple):
 def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0, kc,
               n_iter, n_burnin, lam, gamma, resample, prior, use_blocks, record=False):
     """A whole chain. `prior` = (a_gamma, b_gamma, a_lam, b_lam). Returns the state of highest
-    joint log-likelihood after burn-in: (z, beta, beta_u, lam, gamma, ll, trace, states); z is
-    None-like (size 0) when the `kc` category slots did not suffice. `states` holds z after
-    every sweep when `record` (for checking the sampler against an exact posterior), else it
-    has no rows."""
+    joint log-likelihood after burn-in and the chain's record: (z, beta, beta_u, lam, gamma, ll,
+    trace, mains, states); z is None-like (size 0) when the `kc` category slots did not
+    suffice. `trace[it]` is the joint log-likelihood after sweep it, `mains[it, j]` object j's
+    main category (the slot holding most of its features), `states[it]` all of z when `record`
+    (for checking the sampler against an exact posterior; no rows otherwise)."""
     np.random.seed(seed)
     rs = new_state(seed)
     n_obj = obj_start.size - 1
@@ -190,13 +192,14 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
     blk = np.empty(max(n_per_obj.max(), 1), np.int64)
     trace = np.full(n_iter, -np.inf)
     states = np.empty((n_iter if record else 0, z.size), np.int64)
+    mains = np.zeros((n_iter, n_obj), np.int64)
     best_ll = -np.inf
     best = (z.copy(), beta.copy(), beta_u[0], lam, gamma)
     for it in range(n_iter):
         nact = token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nact,
                            beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs)
         if nact < 0:
-            return np.empty(0, np.int64), beta, 0.0, lam, gamma, -np.inf, trace, states
+            return np.empty(0, np.int64), beta, 0.0, lam, gamma, -np.inf, trace, mains, states
         if use_blocks:
             nact = block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k,
                                inv, act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow,
@@ -208,9 +211,16 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
         ll = joint_loglik(n_jk, n_wk, n_km, act, nact, beta, lam, word_mod, vsz, lgw, wrow,
                           lgd, drow)
         trace[it] = ll
+        for j in range(n_obj):
+            top = act[0]
+            for a in range(1, nact):
+                if n_jk[j, act[a]] > n_jk[j, top] or (n_jk[j, act[a]] == n_jk[j, top]
+                                                      and act[a] < top):
+                    top = act[a]
+            mains[it, j] = top
         if record:
             states[it] = z
         if it >= n_burnin and ll > best_ll:
             best_ll = ll
             best = (z.copy(), beta.copy(), beta_u[0], lam, gamma)
-    return best[0], best[1], best[2], best[3], best[4], best_ll, trace, states
+    return best[0], best[1], best[2], best[3], best[4], best_ll, trace, mains, states

@@ -16,9 +16,14 @@ Concentrations: fixed by default (gamma = lam = 1, as in the MHDP papers). With
 `resample_concentrations=True` they are resampled after every sweep with Gamma(a, b) priors
 (Escobar-West; Teh et al. appendix A); on the paper's 17 objects that drives lam towards 0
 (every object a single category), which then splits groups over small training differences
-(ARI 0.90-1.0 instead of 1.0), hence the default. Several chains from one seed; the fitted
-state is the post-burn-in sample of highest joint log-likelihood over all chains. Chains start
-with one category per object and merge through the block moves.
+(ARI 0.90-1.0 instead of 1.0), hence the default. Several chains from one seed (8 x 400 sweeps,
+100 of burn-in), starting with one category per object and merging through the block moves.
+The fitted state: the least-squares estimate of the objects' partition over all chains'
+post-burn-in samples (shared.model.partition; an object's category is the one holding most of
+its features), and among the samples with that partition the one of highest joint
+log-likelihood. `point_estimate="max_loglik"` keeps the sample of highest joint log-likelihood
+instead; on the paper's data that varies from seed to seed (ARI 0.83-1.0), because the joint
+log-likelihood follows where the objects' stray features sit, not the partition.
 
 Modality weights: each object's bag of modality m is rescaled to w^m integer pseudo-features
 (largest-remainder rounding) before sampling, as the authors' model family does (MLDA, Serket),
@@ -39,10 +44,12 @@ import numpy as np
 from shared.model.errors import ModelError
 from shared.model.gibbs import Chain, run_chain
 from shared.model.params import PARAM_SPEC, ModelParams
+from shared.model.partition import canonical, least_squares_partition
 from shared.persist import ArraySpec, ModelFileError, load_arrays, save_arrays
 
 KIND = "mhdp"
 VERSION = 1
+POINT_ESTIMATES = ("least_squares", "max_loglik")
 
 
 def check_counts(name: str, value, width: int | None = None, ndim: int = 2) -> np.ndarray:
@@ -99,8 +106,9 @@ class MHDP:
 
     def __init__(self, *, modality_weights="auto", alpha=1.0, gamma=1.0, lam=1.0,
                  resample_concentrations=False, gamma_prior=(1.0, 1.0), lam_prior=(1.0, 1.0),
-                 n_iter=200, n_burnin=100, n_chains=4, block_moves=True,
-                 fold_minor_categories=True, random_state=None):
+                 n_iter=400, n_burnin=100, n_chains=8, block_moves=True,
+                 fold_minor_categories=True, point_estimate="least_squares",
+                 random_state=None):
         self.modality_weights = modality_weights
         self.alpha = alpha
         self.gamma = gamma
@@ -113,6 +121,7 @@ class MHDP:
         self.n_chains = n_chains
         self.block_moves = block_moves
         self.fold_minor_categories = fold_minor_categories
+        self.point_estimate = point_estimate
         self.random_state = random_state
 
     def get_params(self) -> dict:
@@ -134,6 +143,9 @@ class MHDP:
             v = getattr(self, name)
             if not isinstance(v, int | np.integer) or v < low:
                 raise ModelError(f"{name}: must be an integer >= {low}, got {v!r}")
+        if self.point_estimate not in POINT_ESTIMATES:
+            raise ModelError(f"point_estimate: one of {POINT_ESTIMATES}, "
+                             f"got {self.point_estimate!r}")
         if self.n_burnin >= self.n_iter:
             raise ModelError(f"n_burnin ({self.n_burnin}) must be < n_iter ({self.n_iter})")
         if self.random_state is not None and (
@@ -194,28 +206,50 @@ class MHDP:
         obj_start = np.searchsorted(tok_obj, np.arange(n_obj + 1)).astype(np.int64)
         prior = np.array([*self.gamma_prior, *self.lam_prior], dtype=np.float64)
         seeds = np.random.SeedSequence(self.random_state).generate_state(self.n_chains)
-        kc = max(2 * n_obj, n_obj + 32)
-        chains = []
-        for seed in seeds:
+        slots = [max(2 * n_obj, n_obj + 32)]
+
+        def chain(seed, n_iter, n_burnin, kc):
             while True:
                 out = run_chain(int(seed), obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz,
-                                alpha, tok_obj.copy(), kc, self.n_iter, self.n_burnin,
+                                alpha, tok_obj.copy(), kc, n_iter, n_burnin,
                                 float(self.lam), float(self.gamma),
                                 bool(self.resample_concentrations), prior,
                                 bool(self.block_moves))
-                chain = Chain(*out)
-                if chain.z.size:
-                    break
+                found = Chain(*out)
+                if found.z.size:
+                    return found, kc
                 kc *= 2
-            chains.append(chain)
-        lls = [c.log_likelihood for c in chains]
-        c = chains[int(np.argmax(lls))]
-        self.chain_log_likelihoods_ = np.array(lls)
-        self.trace_ = np.stack([c.trace for c in chains])
-        self._set_state(mods, vsz, offsets, alpha, weights, n_features, tok_obj, tok_w, c.z,
-                        c.beta_slots, c.beta_u, c.lam, c.gamma, n_obj)
-        self.log_likelihood_ = float(c.log_likelihood)
+
+        chains = []
+        for seed in seeds:
+            found, slots[0] = chain(seed, self.n_iter, self.n_burnin, slots[0])
+            chains.append((found, slots[0]))
+        self.chain_log_likelihoods_ = np.array([c.log_likelihood for c, _ in chains])
+        self.trace_ = np.stack([c.trace for c, _ in chains])
+        if self.point_estimate == "max_loglik":
+            state = chains[int(np.argmax(self.chain_log_likelihoods_))][0]
+        else:
+            state = self._least_squares_state(chains, seeds, chain)
+        self._set_state(mods, vsz, offsets, alpha, weights, n_features, tok_obj, tok_w, state.z,
+                        state.beta_slots, state.beta_u, state.lam, state.gamma, n_obj)
+        self.log_likelihood_ = float(state.log_likelihood)
         return self
+
+    def _least_squares_state(self, chains, seeds, chain):
+        """The sample whose object partition is the least-squares estimate over all chains'
+        post-burn-in samples (shared.model.partition) and, among the samples with that
+        partition, of highest joint log-likelihood; replayed from its chain's seed."""
+        b = self.n_burnin
+        samples = np.concatenate([c.mains[b:] for c, _ in chains])
+        where = [(c, it) for c in range(len(chains)) for it in range(b, self.n_iter)]
+        chosen, self.coclustering_ = least_squares_partition(samples)
+        target = canonical(samples[chosen])
+        same = [i for i in range(samples.shape[0]) if np.array_equal(canonical(samples[i]),
+                                                                      target)]
+        self.partition_probability_ = len(same) / samples.shape[0]
+        c, it = where[max(same, key=lambda i: chains[where[i][0]][0].trace[where[i][1]])]
+        state, _ = chain(seeds[c], it + 1, it, chains[c][1])
+        return state
 
     def _set_state(self, mods, vsz, offsets, alpha, weights, n_features, tok_obj, tok_w, z,
                    beta_slots, beta_u, lam, gamma, n_obj):

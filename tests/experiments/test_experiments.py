@@ -53,9 +53,11 @@ def test_exp1_results_file(exp1):
         assert set(kl1) == set(o["predictive_p"]) == {"as", "ah", "h"}
         assert all(1 / 1001 <= p <= 1 for p in o["predictive_p"].values())
         regrets.append(kl1[o["orders"]["greedy"][0]] - min(kl1.values()))
-        # the hindsight-best order starts with the best single action
-        assert kl1[o["orders"]["best"][0]] <= min(kl1.values()) + 1e-12
     assert r["first_action_regret"]["mean"] == pytest.approx(np.mean(regrets))
+    # the best-case curve at step 1 is every object's best single action (the best order, of
+    # least area, need not start with it)
+    assert steps["best"][1] == pytest.approx(np.mean([min(o["kl_first_action"].values())
+                                                      for o in r["per_object"]]))
     fixed = r["first_action_regret"]["fixed_action_kl"]
     for m in ("as", "ah", "h"):
         assert fixed[m] == pytest.approx(np.mean([o["kl_first_action"][m]

@@ -39,15 +39,40 @@ def test_exp1_categories(exp1, exp1_weights):
     assert np.median(n_cats) == 7, n_cats
 
 
+def test_exp1_categories_on_every_seed_with_label_free_weights(exp1, exp1_selected_weights):
+    """The weights `saguri experiment exp1` selects without labels; the seeds exp1 derives.
+    The least-squares partition over 8 chains finds the reference partition on every seed; the
+    sample of highest joint log-likelihood (the earlier estimate) does not."""
+    from shared.model.seeds import derive_seed
+
+    lsq, best_ll = [], []
+    for seed in range(5):
+        kw = dict(modality_weights=exp1_selected_weights,
+                  random_state=derive_seed(seed, "mhdp") % 2**31)
+        model = MHDP(**kw).fit(exp1.training)
+        lsq.append(adjusted_rand_index(exp1.labels, model.labels_))
+        assert model.coclustering_.shape == (17, 17)
+        assert 0 < model.partition_probability_ <= 1
+        best_ll.append(adjusted_rand_index(exp1.labels, MHDP(
+            **kw, point_estimate="max_loglik").fit(exp1.training).labels_))
+    assert min(lsq) >= 0.9, lsq
+    assert min(best_ll) < 0.9, best_ll
+
+
 def test_modality_weights_matter(exp1, exp1_weights):
-    """Raw counts: vision (10-60x more features) swamps the other modalities."""
+    """Raw counts: vision (10-60x more features) swamps the other modalities: the model
+    over-splits, and every split it makes inside a reference group vision alone makes too."""
     kw = dict(n_iter=120, n_burnin=60, n_chains=2, random_state=0)
     raw = MHDP(modality_weights="raw", **kw).fit(exp1.training)
     vision = MHDP(modality_weights="raw", **kw).fit({"v": exp1.training["v"]})
     scaled = MHDP(modality_weights=exp1_weights, **kw).fit(exp1.training)
     ari_raw = adjusted_rand_index(exp1.labels, raw.labels_)
     assert ari_raw < 0.6 and raw.n_categories_ >= 10
-    assert adjusted_rand_index(vision.labels_, raw.labels_) > ari_raw + 0.1
+    same = exp1.labels[:, None] == exp1.labels[None, :]
+    raw_apart = raw.labels_[:, None] != raw.labels_[None, :]
+    vision_apart = vision.labels_[:, None] != vision.labels_[None, :]
+    assert np.any(same & raw_apart)
+    assert not np.any(same & raw_apart & ~vision_apart)
     assert adjusted_rand_index(exp1.labels, scaled.labels_) >= 0.9
     assert raw.params_.weights.tolist() == [0, 0, 0, 0]
     assert raw.params_.n_features[3] == 100
@@ -142,6 +167,7 @@ def test_bad_inputs(X, match):
     (dict(modality_weights="loud"), "modality_weights"),
     (dict(modality_weights={"zz": 3}), "modality_weights"),
     (dict(random_state=-2), "random_state"), (dict(lam_prior=(1.0,)), "lam_prior"),
+    (dict(point_estimate="mode"), "point_estimate"),
 ])
 def test_bad_parameters(kw, match):
     with pytest.raises(ValueError, match=match):
