@@ -1,6 +1,7 @@
 """`saguri experiment exp1|synthetic`: the paper's experiments, written to an OUT directory
-(results.json, report.md, PNG figures). With several `--seed` values each run goes to
-OUT/seed-S and OUT/summary.json holds the medians over seeds and the claims checked on them."""
+(results.json, report.md, PNG figures). With several seeds (exp1's default: 0-4) each run goes
+to OUT/seed-S, and OUT/summary.json and OUT/report.md hold the medians over seeds and the claims
+checked on them."""
 
 from __future__ import annotations
 
@@ -16,32 +17,47 @@ SELECTED = ("selected: held-out cross-modal predictive likelihood, labels unused
             "shared.model.weights)")
 
 
-def _seeds(values: list[int] | None) -> list[int]:
-    seeds = values or [0]
+EXP1_SEEDS = [0, 1, 2, 3, 4]  # exp1's claims are judged on the medians over these seeds
+
+
+def _seeds(values: list[int] | None, default: list[int]) -> list[int]:
+    seeds = values or list(default)
     if any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
         raise UsageError(f"--seed: distinct non-negative integers, got {seeds}")
     return seeds
 
 
-def _print_claims(results: dict, out: Path) -> None:
-    for c in results["claims"]:
+def _print_claims(claims: list[dict]) -> None:
+    for c in claims:
         print(f"[{'ok' if c['passed'] else 'FAIL'}] {c['claim']}", file=sys.stderr)
-    print(out / "results.json")
 
 
-def _run_many(args, run_one, kind: str) -> int:
+def _run_many(args, run_one, kind: str, default_seeds: list[int]) -> int:
     from shared.experiments.outputs import write_summary
 
-    seeds = _seeds(args.seed)
+    seeds = _seeds(args.seed, default_seeds)
     out = Path(args.out)
     runs = []
     for s in seeds:
         target = out if len(seeds) == 1 else out / f"seed-{s}"
         results = run_one(s, target)
-        _print_claims(results, target)
         runs.append(results)
+        if len(seeds) == 1:
+            _print_claims(results["claims"])
+        else:
+            held = sum(c["passed"] for c in results["claims"])
+            print(f"seed {s}: {held} of {len(results['claims'])} claims hold "
+                  f"({target / 'report.md'})", file=sys.stderr)
+        print(target / "results.json")
     if len(seeds) > 1:
-        print(write_summary(out, runs, kind))
+        summary = write_summary(out, runs, kind)
+        print(f"claims on the medians over seeds {seeds}:", file=sys.stderr)
+        _print_claims(json.loads(summary.read_text())["claims"])
+        print(summary)
+    elif kind == "exp1":
+        print(f"one seed only: the claims are judged on the medians over seeds {EXP1_SEEDS} "
+              f"(run without --seed, or repeat --seed; OUT/summary.json, OUT/report.md)",
+              file=sys.stderr)
     return 0
 
 
@@ -107,7 +123,7 @@ def run_exp1(args) -> int:
         write_exp1(target, results)
         return results
 
-    return _run_many(args, one, "exp1")
+    return _run_many(args, one, "exp1", EXP1_SEEDS)
 
 
 def run_select_weights(args) -> int:
@@ -133,7 +149,7 @@ def run_synthetic(args) -> int:
         write_synthetic(target, results)
         return results
 
-    return _run_many(args, one, "synthetic")
+    return _run_many(args, one, "synthetic", [0])
 
 
 def register(sub) -> None:
@@ -179,5 +195,7 @@ def register(sub) -> None:
 def _common(p) -> None:
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--seed", type=int, action="append",
-                   help="base seed (default 0); repeat for several runs + summary.json")
+                   help="base seed; repeat for several runs, each in OUT/seed-S, with the "
+                   "medians and the claims on them in OUT/summary.json and OUT/report.md "
+                   "(default: exp1 seeds 0-4, synthetic seed 0)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

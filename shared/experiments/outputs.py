@@ -12,6 +12,7 @@ from shared.experiments.report import (
     synthetic_claims,
     write_json,
     write_report,
+    write_summary_report,
 )
 
 EXP1_NOTES = [
@@ -77,6 +78,11 @@ def write_synthetic(out: str | os.PathLike, results: dict) -> dict[str, Path]:
 
 
 def write_summary(out: str | os.PathLike, runs: list[dict], kind: str) -> Path:
-    """summary.json: medians over seeds and the claims on them (and per seed)."""
+    """summary.json (medians over seeds, the claims on them and per seed) and report.md."""
     fn = exp1_claims if kind == "exp1" else synthetic_claims
-    return write_json(Path(out) / "summary.json", summarize_seeds(runs, fn))
+    summary = summarize_seeds(runs, fn)
+    title = "Experiment 1 (paper data)" if kind == "exp1" else "Experiment 2 (synthetic)"
+    if kind == "exp1" and runs[0].get("test_from") == "model":
+        title += ", test bags drawn from the model"
+    write_summary_report(Path(out) / "report.md", summary, title)
+    return write_json(Path(out) / "summary.json", summary)

@@ -88,12 +88,17 @@ def kl_step_claims(steps: dict, one_mean: dict | None, fixed_first: dict | None 
     return out
 
 
+def lazy_gap(steps: dict) -> float:
+    """Largest |KL lazy greedy - KL greedy| over the steps of one run."""
+    return float(np.max(np.abs(np.asarray(steps["lazy_greedy"]) - np.asarray(steps["greedy"]))))
+
+
 def lazy_claims(steps: dict, evaluations: dict, same_choices: bool | None,
-                strict: bool = False) -> list[dict]:
+                strict: bool = False, gap: float | None = None) -> list[dict]:
     """Lazy greedy's KL curve within LAZY_TOLERANCE of greedy's at every step with no more IG
-    evaluations; `strict` adds the same choices as greedy."""
-    g, lz = np.asarray(steps["greedy"]), np.asarray(steps["lazy_greedy"])
-    gap = float(np.max(np.abs(lz - g)))
+    evaluations; `strict` adds the same choices as greedy. `gap`: the largest step gap (over
+    several runs: the median of the runs' own gaps, a paired statistic), else from `steps`."""
+    gap = lazy_gap(steps) if gap is None else float(gap)
     out = [_claim(f"lazy greedy's KL within {LAZY_TOLERANCE} nats of greedy's at every step, "
                   "no more IG evaluations", {"max_gap": gap, **evaluations},
                   f"<= {LAZY_TOLERANCE} and <=",
@@ -117,7 +122,7 @@ def exp1_claims(r: dict) -> list[dict]:
     fixed = (r.get("first_action_regret") or {}).get("fixed_action_kl")
     out += kl_step_claims(r["kl_per_step"], r["kl_after_one_action_mean"], fixed, strict)
     out += lazy_claims(r["kl_per_step"], r["ig_evaluations"], r.get("greedy_equals_lazy"),
-                       strict)
+                       strict, r.get("lazy_gap"))
     return out
 
 
@@ -148,6 +153,10 @@ def summarize_seeds(runs: list[dict], claims_fn) -> dict:
                           for k in runs[0]["kl_per_step"]}
     med["greedy_equals_lazy"] = bool(np.median([r["greedy_equals_lazy"] for r in runs]) >= 0.5)
     med["greedy_equals_lazy_runs"] = int(sum(bool(r["greedy_equals_lazy"]) for r in runs))
+    if all("lazy_greedy" in r["kl_per_step"] for r in runs):
+        # the median of each run's own gap: lazy and greedy are paired within a run, and the
+        # gap between the two median curves would mix different runs at each step
+        med["lazy_gap"] = float(np.median([lazy_gap(r["kl_per_step"]) for r in runs]))
     if "test_from" in runs[0]:
         med["test_from"] = runs[0]["test_from"]
     if all(r.get("first_action_regret", {}).get("fixed_action_kl") for r in runs):
@@ -230,4 +239,35 @@ def write_report(path: str | os.PathLike, r: dict, title: str, notes: list[str],
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in figures] + [""]
     path = Path(path)
     path.write_text("\n".join(lines))
+    return path
+
+
+def write_summary_report(path: str | os.PathLike, summary: dict, title: str) -> Path:
+    """report.md beside summary.json: the claims on the medians over seeds, which seeds each
+    claim holds on, and the median curves."""
+    med, seeds = summary["median"], summary["seeds"]
+    lines = [f"# {title}: medians over {summary['n_runs']} seeds", "",
+             f"Seeds {seeds}; one report per seed in `seed-S/report.md`. The claims are judged on "
+             "the medians over the seeds (for lazy greedy's gap to greedy: the median of each "
+             "seed's own largest gap).", "", "## Claims on the medians", "",
+             claims_table(summary["claims"]), "", "## Claims per seed", "",
+             "| claim | " + " | ".join(f"seed {s}" for s in seeds) + " |",
+             "|---|" + "---|" * len(seeds)]
+    for i, c in enumerate(summary["claims"]):
+        marks = [("yes" if per[i]["passed"] else "NO") if i < len(per) else ""
+                 for per in summary["claims_per_seed"]]
+        lines.append(f"| {c['claim']} | " + " | ".join(marks) + " |")
+    lines.append("")
+    if "kl_per_step" in med:
+        n = len(med["kl_per_step"]["greedy"])
+        lines += ["## Median KL to the final state per step", "",
+                  "| policy | " + " | ".join(f"step {s}" for s in range(n)) + " |",
+                  "|---|" + "---|" * n]
+        lines += [f"| {k} | " + " | ".join(f"{x:.4f}" for x in v) + " |"
+                  for k, v in med["kl_per_step"].items()]
+        lines.append("")
+    lines += ["## Medians", ""]
+    lines += [f"- `{k}`: {_fmt(v)}" for k, v in med.items() if k != "kl_per_step"]
+    path = Path(path)
+    path.write_text("\n".join(lines + [""]))
     return path

@@ -266,12 +266,11 @@ def recognize(params: ModelParams, observation: Mapping[str, np.ndarray], n_samp
     with probability ∝ beta_k prod phi_k(x), which is why a short burn-in suffices.
 
     `n_chains` > 1 pools the particles of that many independent chains (sizes differ by at
-    most one; each discards `n_burnin`); chain 0 is the single chain of the same seed. One
-    chain can stay in one of two explanations of an object for hundreds of sweeps: on the
+    most one; each discards `n_burnin`); chain 0 is the single chain of the same seed. On the
     paper's data (the model of ``saguri experiment exp1 --seed 0``), two seeds' posteriors
-    with every modality observed differ by KL 0.042 on average (up to 1.27) with one chain of
-    1000, by 0.0095 (up to 0.086) with 8 chains of 125 after 10 burn-in sweeps each (3 % more
-    sweeps; tests/model/test_recognition.py)."""
+    with every modality observed differ by KL 0.0042 on average (up to 0.070) with one chain
+    of 1000, by 0.0032 (up to 0.049) with 8 chains of 125 after 10 burn-in sweeps each, and by
+    0.094 (up to 1.54) with one chain without the block move (tests/model/test_recognition.py)."""
     for name, v, low in (("n_samples", n_samples, 1), ("n_burnin", n_burnin, 0),
                          ("thin", thin, 1), ("seed", seed, 0), ("n_chains", n_chains, 1)):
         if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < low:

@@ -166,10 +166,16 @@ def test_experiment_cli_selects_weights(tmp_path, monkeypatch):
     train, held = _corpus(3, n_obj=9, n_feat=(30, 30, 30))
     data = write_dataset(tmp_path / "data", train, test=held)
     out = tmp_path / "out"
+    # without --seed: seeds 0-4, one selection for all, the claims on the medians
     assert main(["experiment", "exp1", "--data", str(data), "--out", str(out), "--initial", "a",
                  "--samples", "50", "--quiet"]) == 0
     sel = json.loads((out / "weights.json").read_text())
-    r = json.loads((out / "results.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == [0, 1, 2, 3, 4] and len(summary["claims_per_seed"]) == 5
+    assert (out / "report.md").read_text().startswith("# Experiment 1 (paper data): medians")
+    r = json.loads((out / "seed-0" / "results.json").read_text())
+    assert all(json.loads((out / f"seed-{s}" / "results.json").read_text())["parameters"]
+               ["modality_weights"] == sel["weights"] for s in range(5))
     assert r["parameters"]["weights_source"].startswith("selected: held-out cross-modal")
     assert r["parameters"]["modality_weights"] == sel["weights"]
     assert r["weight_selection"] == sel and sel["weights"]["noise"] < sel["weights"]["a"]
@@ -177,7 +183,7 @@ def test_experiment_cli_selects_weights(tmp_path, monkeypatch):
                  str(tmp_path / "w.json"), "--quiet"]) == 0
     assert json.loads((tmp_path / "w.json").read_text()) == sel
     assert main(["experiment", "exp1", "--data", str(data), "--out", str(tmp_path / "o2"),
-                 "--initial", "a", "--samples", "50", "--quiet",
+                 "--initial", "a", "--samples", "50", "--quiet", "--seed", "0",
                  "--weights", str(tmp_path / "w.json")]) == 0
     r2 = json.loads((tmp_path / "o2" / "results.json").read_text())
     assert r2["parameters"]["modality_weights"] == sel["weights"]
