@@ -18,7 +18,9 @@ observation exists.
 Search: per-modality coordinate ascent on a log-spaced grid, starting from the MHDP default
 ("auto") weights; every configuration is fitted with the same seeds (common random numbers),
 scored once and cached; a modality moves only on a strict improvement; at most `max_passes`
-passes, stopping early after a pass without a change. Deterministic for given seeds.
+passes, stopping early after a pass without a change. Then the `refine_top` best
+configurations met are scored on `refine_seeds` too, and the best mean over all seeds wins.
+Deterministic for given seeds.
 """
 
 from __future__ import annotations
@@ -36,8 +38,14 @@ from shared.model.seeds import derive_seed
 
 DEFAULT_GRID = (10, 20, 30, 50, 100, 170, 300)
 # One seed is not enough: fit-to-fit noise of the score (~0.02 nats on the paper's data) is as
-# large as the differences between neighbouring configurations; the mean of 3 is stable.
+# large as the differences between neighbouring configurations. The search runs on the mean of
+# 3 seeds; the best few configurations it met are then re-scored on 9 more (racing): on the
+# paper's data the 3-seed means of the top configurations differ by less than their noise
+# (over 10 seeds the standard error of a mean is 0.003-0.009 nats), so the search alone ends
+# on whichever configuration had lucky seeds.
 DEFAULT_SEEDS = (0, 1, 2)
+REFINE_TOP = 4
+REFINE_SEEDS = tuple(range(3, 12))
 # MHDP settings used while scoring candidates (cheaper than the defaults: 2 chains x 100 sweeps);
 # the final model is fitted with the caller's own settings.
 SELECTION_MHDP = {"n_iter": 100, "n_burnin": 50, "n_chains": 2}
@@ -56,11 +64,13 @@ class WeightSelection:
     start: dict[str, int] = field(default_factory=dict)
     n_passes: int = 0
     settings: dict = field(default_factory=dict)
+    refined: list[dict] = field(default_factory=list)  # the re-scored finalists, best first
 
     def to_json(self) -> dict:
         return {"criterion": CRITERION, "weights": dict(self.weights), "score": self.score,
                 "start": dict(self.start), "n_passes": self.n_passes,
-                "settings": dict(self.settings), "table": list(self.table)}
+                "settings": dict(self.settings), "refined": list(self.refined),
+                "table": list(self.table)}
 
 
 def _check_bags(name: str, X, modalities=None) -> dict[str, np.ndarray]:
@@ -142,8 +152,9 @@ def select_modality_weights(training: Mapping[str, np.ndarray],
                             grid: Sequence[int] = DEFAULT_GRID,
                             seeds: Sequence[int] = DEFAULT_SEEDS, n_samples: int = 200,
                             progress: bool = True,
-                            mhdp_params: Mapping | None = None, max_passes: int = 2
-                            ) -> WeightSelection:
+                            mhdp_params: Mapping | None = None, max_passes: int = 2,
+                            refine_top: int = REFINE_TOP,
+                            refine_seeds: Sequence[int] = REFINE_SEEDS) -> WeightSelection:
     """Choose per-modality weights maximising the held-out cross-modal predictive likelihood.
 
     training, heldout: {modality: (objects, bins) counts} with the same modalities and widths
@@ -151,7 +162,9 @@ def select_modality_weights(training: Mapping[str, np.ndarray],
     one from the training bags). heldout is required: in-sample scores favour ever larger
     weights. grid: candidate totals (the start weights are added per modality). seeds: MHDP
     fit / recognition seeds, the score is their mean. mhdp_params: MHDP settings while scoring
-    (default SELECTION_MHDP; `modality_weights` and `random_state` are set here).
+    (default SELECTION_MHDP; `modality_weights` and `random_state` are set here). refine_top,
+    refine_seeds: how many of the best configurations met are re-scored, on which further
+    seeds (disjoint from `seeds`; refine_top = 0 keeps the search's own best).
     """
     train = _check_bags("training", training)
     held = _check_bags("heldout", heldout, modalities=list(train))
@@ -169,6 +182,12 @@ def select_modality_weights(training: Mapping[str, np.ndarray],
         raise WeightSelectionError(f"n_samples: an integer >= 1, got {n_samples!r}")
     if isinstance(max_passes, bool) or not isinstance(max_passes, int) or max_passes < 1:
         raise WeightSelectionError(f"max_passes: an integer >= 1, got {max_passes!r}")
+    if isinstance(refine_top, bool) or not isinstance(refine_top, int) or refine_top < 0:
+        raise WeightSelectionError(f"refine_top: an integer >= 0, got {refine_top!r}")
+    refine_seeds = _check_ints("refine_seeds", refine_seeds, 0) if refine_top else ()
+    if set(refine_seeds) & set(seeds):
+        raise WeightSelectionError(f"refine_seeds: must differ from seeds {list(seeds)}, "
+                                   f"got {list(refine_seeds)}")
     fit_kw = dict(SELECTION_MHDP if mhdp_params is None else mhdp_params)
     for key in ("modality_weights", "random_state"):
         if key in fit_kw:
@@ -178,16 +197,15 @@ def select_modality_weights(training: Mapping[str, np.ndarray],
     table: list[dict] = []
     bar = tqdm(desc="weight selection", unit="config", disable=not progress, leave=False)
 
+    def seed_score(w: tuple[int, ...], s: int) -> float:
+        model = MHDP(modality_weights=dict(zip(mods, w, strict=True)),
+                     random_state=derive_seed(s, "weights-fit") % 2**31, **fit_kw).fit(train)
+        return crossmodal_score(model.params_, held, n_samples=n_samples, seed=s)
+
     def score(w: tuple[int, ...]) -> float:
         if w not in cache:
             weights = dict(zip(mods, w, strict=True))
-            per_seed = []
-            for s in seeds:
-                model = MHDP(modality_weights=weights,
-                             random_state=derive_seed(s, "weights-fit") % 2**31,
-                             **fit_kw).fit(train)
-                per_seed.append(crossmodal_score(model.params_, held, n_samples=n_samples,
-                                                 seed=s))
+            per_seed = [seed_score(w, s) for s in seeds]
             cache[w] = float(np.mean(per_seed))
             table.append({"weights": weights, "score": cache[w], "seed_scores": per_seed})
             bar.update(1)
@@ -213,10 +231,28 @@ def select_modality_weights(training: Mapping[str, np.ndarray],
                     current, changed = chosen, True
             if not changed:
                 break
+        refined = []
+        finalists = sorted(cache, key=lambda w: -cache[w])[:refine_top]
+        for w in finalists:
+            first = next(r["seed_scores"] for r in table if r["weights"] == dict(
+                zip(mods, w, strict=True)))
+            per_seed = first + [seed_score(w, s) for s in refine_seeds]
+            bar.update(1)
+            refined.append({"weights": dict(zip(mods, w, strict=True)),
+                            "score": float(np.mean(per_seed)),
+                            "standard_error": float(np.std(per_seed, ddof=1)
+                                                    / np.sqrt(len(per_seed))),
+                            "seed_scores": per_seed})
+        refined.sort(key=lambda r: -r["score"])  # stable: ties keep the search's order
+        if refined:
+            current = tuple(refined[0]["weights"][m] for m in mods)
+            best = refined[0]["score"]
     finally:
         bar.close()
     return WeightSelection(
         weights=dict(zip(mods, current, strict=True)), score=best, table=table,
         start=start, n_passes=n_passes,
         settings={"grid": list(grid), "seeds": list(seeds), "n_samples": int(n_samples),
-                  "mhdp": fit_kw, "max_passes": max_passes})
+                  "mhdp": fit_kw, "max_passes": max_passes, "refine_top": refine_top,
+                  "refine_seeds": list(refine_seeds)},
+        refined=refined)

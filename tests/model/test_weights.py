@@ -53,7 +53,16 @@ def test_noise_modality_is_down_weighted(noisy):
     assert w["noise"] < w["a"] and w["noise"] < w["b"], sel.table
     assert w["noise"] == 5
     assert sel.start == {"a": 60, "b": 60, "noise": 60}  # "auto": the median bag size
-    assert sel.score == max(r["score"] for r in sel.table)
+    # the 4 best configurations of the search, re-scored on 9 more seeds; the best mean wins
+    top = sorted(sel.table, key=lambda r: -r["score"])[:4]
+    assert sorted(map(str, (r["weights"] for r in sel.refined))) == sorted(
+        map(str, (r["weights"] for r in top)))
+    for r in sel.refined:
+        first = next(t["seed_scores"] for t in sel.table if t["weights"] == r["weights"])
+        assert r["seed_scores"][:1] == first and len(r["seed_scores"]) == 10
+        assert r["score"] == pytest.approx(np.mean(r["seed_scores"]))
+    assert sel.score == sel.refined[0]["score"] == max(r["score"] for r in sel.refined)
+    assert sel.weights == sel.refined[0]["weights"]
     # every configuration scored once
     keys = [tuple(r["weights"].values()) for r in sel.table]
     assert len(keys) == len(set(keys)) and 1 <= sel.n_passes <= 2
@@ -101,6 +110,7 @@ def test_bad_data(change, match):
     ({"grid": (1.5,)}, "grid"), ({"seeds": ()}, "seeds"), ({"seeds": (-1,)}, "seeds"),
     ({"n_samples": 0}, "n_samples"), ({"max_passes": 0}, "max_passes"),
     ({"mhdp_params": {"modality_weights": 3}}, "modality_weights"),
+    ({"refine_top": -1}, "refine_top"), ({"refine_seeds": (1, 5)}, "must differ from seeds"),
 ])
 def test_bad_settings(kw, match):
     train, held = _corpus(2, n_obj=6)
@@ -134,22 +144,25 @@ def test_auto_weights_on_paper_data(exp1_dir):
 @pytest.mark.slow
 def test_selection_on_paper_data(exp1_dir, exp1_weights):
     """The label-free choice on the paper's data (test/ observations as unlabeled held-out
-    bags) with the grid reduced to {100, 170, 300}: the best configuration it evaluated, a
-    local optimum on the grid, clearly better than the equal-totals default, and not the
+    bags) with the grid reduced to {100, 170, 300}: the search's best is a local optimum on
+    the grid; the chosen finalist is clearly better than the equal-totals default, and not the
     hand-set EXP1_WEIGHTS (conftest.py)."""
     ds = load_dataset(exp1_dir)
     grid = (100, 170, 300)
     sel = select_modality_weights(ds.training, ds.test, grid=grid, progress=False)
     scores = {tuple(sorted(row["weights"].items())): row["score"] for row in sel.table}
-    assert sel.score == max(scores.values())
+    found = dict(max(scores, key=scores.get))
     # Coordinate ascent converged: no single-modality move on the grid scores higher.
-    for mod in sel.weights:
+    for mod in found:
         for value in grid:
-            moved = tuple(sorted({**sel.weights, mod: value}.items()))
-            assert moved in scores and scores[moved] <= sel.score
+            moved = tuple(sorted({**found, mod: value}.items()))
+            assert moved in scores and scores[moved] <= max(scores.values())
     auto = sel.table[0]
     assert auto["weights"] == {"v": 100, "as": 100, "ah": 100, "h": 100}
-    assert sel.score > auto["score"] + 0.05
+    chosen = sel.refined[0]
+    assert sel.weights == chosen["weights"] and len(chosen["seed_scores"]) == 12
+    # a margin of many standard errors of the 12-seed mean
+    assert sel.score > auto["score"] + 5 * chosen["standard_error"]
     assert sel.weights != exp1_weights
 
 
