@@ -50,7 +50,7 @@ def exp1_dir() -> Path:
 # EXP1_SELECTED_WEIGHTS instead (see test_weights.py); tests that need the model of `saguri
 # experiment exp1` take those as input rather than spend the selection's minutes.
 EXP1_WEIGHTS = {"v": 170, "as": 170, "ah": 170, "h": 50}
-EXP1_SELECTED_WEIGHTS = {"v": 170, "as": 300, "ah": 300, "h": 100}
+EXP1_SELECTED_WEIGHTS = {"v": 170, "as": 300, "ah": 170, "h": 100}
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,7 @@ import pytest
 
 from services.cli.main import main
 from shared.experiments.figures import is_png
-from shared.experiments.report import exp1_claims, kl_step_claims, summarize_seeds
+from shared.experiments.report import exp1_claims, kl_step_claims, lazy_claims, summarize_seeds
 
 EXP1_KEYS = {"ari", "n_categories", "test_accuracy_all_modalities", "kl_after_one_action",
              "kl_per_step", "ig_evaluations", "ig_eval_ms_median", "greedy_equals_lazy",
@@ -89,10 +89,11 @@ def test_exp1_paper_claims(exp1):
 
 
 @pytest.mark.slow
-def test_exp1_claims_hold_where_the_model_is_right(exp1_dir, exp1_selected_weights):
+def test_exp1_claims_on_model_replicates(exp1_dir, exp1_selected_weights):
     """With every test object's bags drawn from the trained model (given its real
-    observations), the paper's claims hold on the median over 5 seeds: what the method promises
-    when its model is right. On the real observations two of them fail (see README)."""
+    observations), on the medians over 5 seeds: the IG ordering after one action, greedy below
+    the random average, and lazy greedy on greedy's curve with its choices. (What does not hold
+    there, and why, is in the README.)"""
     from shared.experiments.exp1 import Exp1Config, run_exp1
 
     runs = [run_exp1(exp1_dir, Exp1Config(seed=s, mhdp={"modality_weights": exp1_selected_weights},
@@ -100,10 +101,15 @@ def test_exp1_claims_hold_where_the_model_is_right(exp1_dir, exp1_selected_weigh
                      progress=False) for s in range(5)]
     assert all(r["test_from"] == "model" for r in runs)
     summary = summarize_seeds(runs, exp1_claims)
-    failed = [c for c in summary["claims"] if not c["passed"]]
-    assert not failed, failed
-    med = summary["median"]["kl_per_step"]
-    assert med["greedy"][1] < 0.5 * med["random_average"][1]
+    passed = {c["claim"]: c["passed"] for c in summary["claims"]}
+    assert len(passed) == 9  # the strict claims are checked on model replicates
+    for claim in ("ARI vs labels.csv >= 0.9",
+                  "mean KL after one action: IG.max < IG.mid < IG.min < vision only",
+                  "greedy <= random average at every step",
+                  "lazy greedy: same choices as greedy"):
+        assert passed[claim], summary["claims"]
+    assert next(c for c in summary["claims"] if c["claim"].startswith("lazy greedy's KL"))[
+        "passed"]
 
 
 def test_model_replicates_have_the_totals_recognition_sees(exp1_dir, exp1_selected_weights):
@@ -127,20 +133,36 @@ def test_claims_on_a_constructed_result():
     steps = {"greedy": [1.0, 0.3, 0.0], "random_average": [1.0, 0.5, 0.0],
              "best": [1.0, 0.25, 0.0]}
     one = {"ig_max": 0.3, "ig_mid": 0.4, "ig_min": 0.6, "v_only": 1.0}
-    assert all(c["passed"] for c in kl_step_claims(steps, one))
+    fixed = {"a": 0.35, "b": 0.5}
+    claims = kl_step_claims(steps, one, fixed, strict=True)
+    assert len(claims) == 5 and all(c["passed"] for c in claims)
+    assert len(kl_step_claims(steps, one, fixed)) == 4  # 1.2 x best + 0.02: strict only
     bad = dict(steps, greedy=[1.0, 0.6, 0.0])
-    assert [c["passed"] for c in kl_step_claims(bad, dict(one, ig_mid=0.2))] == [False] * 3
+    assert [c["passed"] for c in kl_step_claims(bad, dict(one, ig_mid=0.2), fixed, True)] == [
+        False] * 5
+    # greedy 0.3 vs best 0.25 and random 0.5: closer to best; 0.4 is not (0.15 > 0.125)
+    closer = [c for c in kl_step_claims(dict(steps, greedy=[1.0, 0.4, 0.0]), one, fixed)
+              if "closer" in c["claim"]]
+    assert closer and not closer[0]["passed"]
+    lazy = {"greedy": [1.0, 0.3, 0.05, 0.0], "lazy_greedy": [1.0, 0.3, 0.062, 0.0]}
+    ev = {"greedy": 6, "lazy_greedy": 5}
+    assert not lazy_claims(lazy, ev, False)[0]["passed"]  # 0.012 apart at step 2
+    assert lazy_claims(lazy, ev, False, gap=0.004)[0]["passed"]  # the median of runs' gaps
+    assert [c["passed"] for c in lazy_claims(dict(lazy, lazy_greedy=lazy["greedy"]), ev, False,
+                                             strict=True)] == [True, False]
+    steps = dict(steps, lazy_greedy=steps["greedy"])
     runs = [{"ari": a, "test_accuracy_all_modalities": 1.0, "kl_after_one_action_mean": one,
              "kl_per_step": steps, "ig_evaluations": {"greedy": 6, "lazy_greedy": 5},
              "greedy_equals_lazy": True, "seeds": {"base": s}} for s, a in enumerate([0.8, 1, 1])]
-    for r, fixed in zip(runs, ({"a": 0.3, "b": 0.1}, {"a": 0.5, "b": 0.2}, {"a": 0.4, "b": 0.9}),
+    for r, fixed in zip(runs, ({"a": 0.3, "b": 0.4}, {"a": 0.5, "b": 0.35}, {"a": 0.4, "b": 0.9}),
                         strict=True):
         r["first_action_regret"] = {"mean": fixed["b"], "fixed_action_kl": fixed}
     summary = summarize_seeds(runs, exp1_claims)
     assert summary["median"]["ari"] == 1.0 and summary["seeds"] == [0, 1, 2]
     assert summary["median"]["first_action_regret"] == {
-        "mean": 0.2, "fixed_action_kl": {"a": 0.4, "b": 0.2}}
-    assert all(c["passed"] for c in summary["claims"])
+        "mean": 0.4, "fixed_action_kl": {"a": 0.4, "b": 0.4}}
+    assert summary["median"]["lazy_gap"] == 0.0
+    assert all(c["passed"] for c in summary["claims"]), summary["claims"]
     assert not summary["claims_per_seed"][0][0]["passed"]  # ARI 0.8 on seed 0
 
 

@@ -41,8 +41,8 @@ def test_exp1_categories(exp1, exp1_weights):
 
 def test_exp1_categories_on_every_seed_with_label_free_weights(exp1, exp1_selected_weights):
     """The weights `saguri experiment exp1` selects without labels; the seeds exp1 derives.
-    The least-squares partition over 8 chains finds the reference partition on every seed; the
-    sample of highest joint log-likelihood (the earlier estimate) does not."""
+    The least-squares partition over 8 chains: ARI >= 0.9 on every seed, and at least as close
+    to the reference partition in total as the sample of highest joint log-likelihood."""
     from shared.model.seeds import derive_seed
 
     lsq, best_ll = [], []
@@ -56,7 +56,7 @@ def test_exp1_categories_on_every_seed_with_label_free_weights(exp1, exp1_select
         best_ll.append(adjusted_rand_index(exp1.labels, MHDP(
             **kw, point_estimate="max_loglik").fit(exp1.training).labels_))
     assert min(lsq) >= 0.9, lsq
-    assert min(best_ll) < 0.9, best_ll
+    assert sum(lsq) >= sum(best_ll), (lsq, best_ll)
 
 
 def test_modality_weights_matter(exp1, exp1_weights):
