@@ -268,9 +268,12 @@ def recognize(params: ModelParams, observation: Mapping[str, np.ndarray], n_samp
     `n_chains` > 1 pools the particles of that many independent chains (sizes differ by at
     most one; each discards `n_burnin`); chain 0 is the single chain of the same seed. On the
     paper's data (the model of ``saguri experiment exp1 --seed 0``), two seeds' posteriors
-    with every modality observed differ by KL 0.0042 on average (up to 0.070) with one chain
-    of 1000, by 0.0032 (up to 0.049) with 8 chains of 125 after 10 burn-in sweeps each, and by
-    0.094 (up to 1.54) with one chain without the block move (tests/model/test_recognition.py)."""
+    with every modality observed differ by KL 0.0022 on average (up to 0.024) with one chain
+    of 1000, as with 8 chains of 125 after 10 burn-in sweeps each, and by 0.013 (up to 0.22)
+    with one chain without the block move (tests/model/test_recognition.py). Short burn-ins cost
+    accuracy where vision alone is ambiguous: against 64 pooled chains (the model of
+    ``--seed 1``, vision observed), one chain of 1000 is off by KL 0.006 on average, 8 chains
+    of 125 after 10 burn-in sweeps each by 0.016."""
     for name, v, low in (("n_samples", n_samples, 1), ("n_burnin", n_burnin, 0),
                          ("thin", thin, 1), ("seed", seed, 0), ("n_chains", n_chains, 1)):
         if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < low:
