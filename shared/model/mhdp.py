@@ -52,6 +52,13 @@ VERSION = 1
 POINT_ESTIMATES = ("least_squares", "max_loglik")
 
 
+def kept_is_sweep(kept: Chain, n_burnin: int, it: int) -> bool:
+    """Whether the state a chain kept (its first post-burn-in sweep of highest joint
+    log-likelihood, see run_chain) is the state after sweep `it`, so that replaying the chain
+    up to `it` would give the very same state."""
+    return n_burnin + int(np.argmax(kept.trace[n_burnin:])) == it
+
+
 def check_counts(name: str, value, width: int | None = None, ndim: int = 2) -> np.ndarray:
     """Validate a count array (finite, integer-valued, non-negative) and return it as int64."""
     arr = np.asarray(value)
@@ -238,7 +245,8 @@ class MHDP:
     def _least_squares_state(self, chains, seeds, chain):
         """The sample whose object partition is the least-squares estimate over all chains'
         post-burn-in samples (shared.model.partition) and, among the samples with that
-        partition, of highest joint log-likelihood; replayed from its chain's seed."""
+        partition, of highest joint log-likelihood: the state the chain kept if it is that one,
+        else replayed from the chain's seed."""
         b = self.n_burnin
         samples = np.concatenate([c.mains[b:] for c, _ in chains])
         where = [(c, it) for c in range(len(chains)) for it in range(b, self.n_iter)]
@@ -248,7 +256,10 @@ class MHDP:
                                                                       target)]
         self.partition_probability_ = len(same) / samples.shape[0]
         c, it = where[max(same, key=lambda i: chains[where[i][0]][0].trace[where[i][1]])]
-        state, _ = chain(seeds[c], it + 1, it, chains[c][1])
+        kept, kc = chains[c]
+        if kept_is_sweep(kept, b, it):
+            return kept
+        state, _ = chain(seeds[c], it + 1, it, kc)
         return state
 
     def _set_state(self, mods, vsz, offsets, alpha, weights, n_features, tok_obj, tok_w, z,

@@ -172,3 +172,28 @@ def test_bad_inputs(X, match):
 def test_bad_parameters(kw, match):
     with pytest.raises(ValueError, match=match):
         MHDP(**kw).fit({"a": np.ones((3, 2), int)})
+
+
+@pytest.mark.parametrize("seed, resample", [(7, False), (8, False), (9, True)])
+def test_kept_state_is_the_replayed_state(monkeypatch, seed, resample):
+    """The least-squares estimate takes the state a chain kept when it is the chosen sweep;
+    replaying the chain to that sweep instead gives a bit-identical fitted model."""
+    import shared.model.mhdp as mhdp
+
+    X, _ = _synthetic(4, n_obj=16)
+    kw = dict(modality_weights=30, n_iter=40, n_burnin=20, n_chains=3, random_state=seed,
+              resample_concentrations=resample)
+    taken = []
+    real = mhdp.kept_is_sweep
+    monkeypatch.setattr(mhdp, "kept_is_sweep", lambda *a: taken.append(real(*a)) or taken[-1])
+    kept = MHDP(**kw).fit(X)
+    monkeypatch.setattr(mhdp, "kept_is_sweep", lambda *a: False)
+    replayed = MHDP(**kw).fit(X)
+    assert taken == [True], taken  # the shortcut was taken, so the comparison means something
+    assert kept.params_.model_id == replayed.params_.model_id
+    for a, b in zip(kept.params_.phi, replayed.params_.phi, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(kept.params_.beta, replayed.params_.beta)
+    np.testing.assert_array_equal(kept.category_counts_, replayed.category_counts_)
+    assert kept.log_likelihood_ == replayed.log_likelihood_
+    assert (kept.lam_, kept.gamma_) == (replayed.lam_, replayed.gamma_)
