@@ -13,8 +13,9 @@ def exp1(exp1_dir):
 
 @pytest.fixture(scope="module")
 def fitted(exp1, exp1_weights):
-    return [MHDP(modality_weights=exp1_weights, random_state=s).fit(exp1.training)
-            for s in range(5)]
+    # recognition, not training, is under test here: smaller chains than MHDP's defaults
+    return [MHDP(modality_weights=exp1_weights, n_iter=200, n_chains=2,
+                 random_state=s).fit(exp1.training) for s in range(5)]
 
 
 def test_accuracy_all_modalities(exp1, fitted):

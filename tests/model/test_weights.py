@@ -176,6 +176,7 @@ def test_experiment_cli_selects_weights(tmp_path, monkeypatch):
 
     monkeypatch.setattr(exp1, "select_modality_weights", functools.partial(
         select_modality_weights, grid=(5, 20, 80), seeds=(0,), n_samples=50, mhdp_params=FAST))
+    monkeypatch.setattr(exp1, "MHDP", functools.partial(exp1.MHDP, **FAST))  # cheap fits too
     train, held = _corpus(3, n_obj=9, n_feat=(30, 30, 30))
     data = write_dataset(tmp_path / "data", train, test=held)
     out = tmp_path / "out"
