@@ -76,9 +76,10 @@ def overrides(t: TrainSettings, e: EpisodeSettings, model: Path,
 def run_demo(t: TrainSettings, e: EpisodeSettings, spec_path: str | Path, cache: Path,
              retrain: bool = False, timeout_s: float = 600.0, verbose: bool = False) -> int:
     """Train or reuse the model, launch the spec, run the episodes, print the report; the exit
-    code (0: every episode ended; 1: some did not). A bad spec or a process that does not
-    start raises (its ``SaguriError``: one error line, exit code 2). The services' output goes
-    to ``runs/<run-id>.log``, and also to stdout with ``verbose`` (else progress bars)."""
+    code (0: every episode ended by a decision; 1: some did not end, or ended abnormally). A
+    bad spec or a process that does not start raises (its ``SaguriError``: one error line,
+    exit code 2). The services' output goes to ``runs/<run-id>.log``, and also to stdout with
+    ``verbose`` (else progress bars)."""
     from services.demo.progress import EpisodeBar, LaunchBar, episode_total
     from services.demo.view import Collector, print_report
     from services.launcher import Launcher, LaunchError, load_spec
@@ -129,4 +130,8 @@ def run_demo(t: TrainSettings, e: EpisodeSettings, spec_path: str | Path, cache:
         if f != log_path:
             print(f"run file: {f}")
     print(f"service logs: {log_path}")
-    return 0 if ok else 1
+    abnormal = collector.abnormal()
+    if abnormal:
+        print(f"demo: {len(abnormal)} episode(s) ended abnormally: "
+              + ", ".join(f"{n} ({why})" for n, why in abnormal), file=sys.stderr)
+    return 0 if ok and not abnormal else 1

@@ -40,6 +40,12 @@ class Collector:
         self.token.undeclare()
         return ok and all(e.get("end") for e in self.episodes.values())
 
+    def abnormal(self) -> list[tuple[int, str]]:
+        """(episode, why) of every episode that ended abnormally or did not end."""
+        return [(n, e["end"].abnormal if "end" in e else "not ended")
+                for n, e in sorted(self.episodes.items())
+                if "start" in e and ("end" not in e or e["end"].abnormal)]
+
     def _decode(self) -> None:
         with self.lock:
             raw = list(self.raw)
@@ -68,24 +74,30 @@ def rows(collector: Collector, meta: dict) -> list[dict]:
     out = []
     for i in sorted(collector.episodes):
         e = collector.episodes[i]
-        start = e.get("start")
-        if start is None or not e["beliefs"]:
+        start, end = e.get("start"), e.get("end")
+        if start is None:
             continue
-        ds = sorted(e["decisions"], key=lambda d: d.header.step)
-        post = max(e["beliefs"], key=lambda b: b.header.step).belief.posterior
+        ds = sorted({d.header.step: d for d in e["decisions"]}.values(),
+                    key=lambda d: d.header.step)
         mass: dict[str, float] = {}  # model categories of one reference category add up
-        for k, p in enumerate(post):
-            name = _name(meta, k, n_cat)
-            mass[name] = mass.get(name, 0.0) + float(p)
+        if e["beliefs"]:
+            post = max(e["beliefs"], key=lambda b: b.header.step).belief.posterior
+            for k, p in enumerate(post):
+                name = _name(meta, k, n_cat)
+                mass[name] = mass.get(name, 0.0) + float(p)
         top = sorted(mass, key=lambda k: -mass[k])[:2]
         truth = meta["group_names"].get(str(start.label), f"group {start.label}")
         chosen = [(d.action, d.gains[d.action].value) for d in ds if d.action]
+        abnormal = end.abnormal if end is not None else "not ended"
         out.append({"object": start.object_id, "truth": truth,
                     "actions": [(a, None) for a in start.initial] + chosen,
-                    "top2": [(k, mass[k]) for k in top], "correct": top[0] == truth,
+                    "top2": [(k, mass[k]) for k in top], "correct": bool(top) and
+                    top[0] == truth and not abnormal,
                     "ms": float(np.mean([d.compute_ms for d in ds])) if ds else 0.0,
                     "decision_ms": [d.compute_ms for d in ds],
-                    "stop": ds[-1].reason if ds else "", "seed": start.seed})
+                    "stop": ds[-1].reason if ds else "", "seed": start.seed,
+                    "episode": i, "abnormal": abnormal,
+                    "unobserved": list(end.unobserved) if end is not None else []})
     return out
 
 
@@ -99,9 +111,14 @@ def print_report(collector: Collector, meta: dict, timings: dict) -> None:
     print("-" * len(head))
     for r in table:
         acts = " ".join(a if g is None else f"{a}({g:.2f})" for a, g in r["actions"])
-        top = ", ".join(f"{n} {p:.2f}" for n, p in r["top2"])
+        top = ", ".join(f"{n} {p:.2f}" for n, p in r["top2"]) or "(no belief)"
+        ok = "ABN" if r["abnormal"] else "yes" if r["correct"] else "NO"
         print(f"{r['object']:9s} {r['truth']:14s} {acts:42s} {top:34s} "
-              f"{'yes' if r['correct'] else 'NO':3s} {r['ms']:6.1f}")
+              f"{ok:3s} {r['ms']:6.1f}")
+    for r in (r for r in table if r["abnormal"]):
+        print(f"ABN: episode {r['episode']} ({r['object']}) ended abnormally: {r['abnormal']}"
+              + (f"; no decision used the observation of {', '.join(r['unobserved'])}"
+                 if r["unobserved"] else ""))
     n = len(table)
     acc = sum(r["correct"] for r in table) / n if n else 0.0
     mean_actions = float(np.mean([len(r["actions"]) for r in table])) if n else 0.0

@@ -24,7 +24,8 @@ def _channel(key: str, rec) -> dict:
 
 def _episode(n: int) -> dict:
     return {"episode": n, "object_id": "", "label": None, "seed": None, "initial": [],
-            "actions": [], "end": None, "decisions": 0, "start_ns": None, "end_ns": None}
+            "actions": [], "end": None, "abnormal": "", "unobserved": [], "resumes": 0,
+            "decisions": 0, "start_ns": None, "end_ns": None}
 
 
 def run_info(path: str | Path) -> dict:
@@ -57,8 +58,11 @@ def run_info(path: str | Path) -> dict:
         elif msg.event == "start":
             ep.update(object_id=msg.object_id, label=msg.label, seed=msg.seed,
                       initial=list(msg.initial), start_ns=rec.log_time_ns)
+        elif msg.event == "resume":
+            ep["resumes"] += 1
         else:
-            ep.update(end=msg.reason or "end", end_ns=rec.log_time_ns)
+            ep.update(end=msg.reason or "end", end_ns=rec.log_time_ns, abnormal=msg.abnormal,
+                      unobserved=list(msg.unobserved))
     for ch in channels.values():
         span = (ch["last_ns"] - ch["first_ns"]) / 1e9
         ch["rate_hz"] = round((ch["count"] - 1) / span, 3) if span > 0 else None
@@ -137,6 +141,13 @@ def format_info(info: dict) -> str:
         acts = " ".join([*ep["initial"], *ep["actions"]]) or "-"
         dur = f"{ep['duration_s']:.2f} s" if ep["duration_s"] is not None else "-"
         label = "" if ep["label"] is None else f" label {ep['label']}"
+        marks = f", resumed {ep['resumes']}x" if ep["resumes"] else ""
+        end = ep["end"] if not ep["abnormal"] else f"{ep['end']} ABNORMAL" + (
+            f" (no decision used {' '.join(ep['unobserved'])})" if ep["unobserved"] else "")
         lines.append(f"  {ep['episode']:3d}  {ep['object_id'] or '?':12s}{label}  {acts}  "
-                     f"-> {ep['end']}  ({dur}, {ep['decisions']} decisions)")
+                     f"-> {end}  ({dur}, {ep['decisions']} decisions{marks})")
+    abnormal = [ep for ep in info["episodes"] if ep["abnormal"]]
+    if abnormal:
+        lines.append(f"abnormal:   {len(abnormal)} episode(s) ended without a decision: "
+                     + ", ".join(f"{ep['episode']} ({ep['abnormal']})" for ep in abnormal))
     return "\n".join(lines)

@@ -31,6 +31,7 @@ class Report:
     differences: list[dict] = field(default_factory=list)
     divergences: list[dict] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    abnormal: list[dict] = field(default_factory=list)  # episodes no decision ended (recorded)
 
     @property
     def ok(self) -> bool:
@@ -46,15 +47,19 @@ class Report:
                 f"{d['recorded']}, replayed {d['replayed']}" for d in self.differences]
         out += [f"  DIVERGES episode {d['episode']} step {d['step']}: {d['what']}"
                 for d in self.divergences]
+        out += [f"  ABNORMAL episode {a['episode']} ({a['object_id']}): ended {a['abnormal']} "
+                f"at step {a['step']}" + (f"; no decision used {', '.join(a['unobserved'])}"
+                                          if a["unobserved"] else "") for a in self.abnormal]
         out += [f"  note: {n}" for n in self.notes]
         return out
 
 
 def _compare(report: Report, ep, d: AgentDecision, recorded) -> bool:
     """Compare one decision with the recorded one; True if identical."""
-    if recorded is None and (ep.end is None or ep.gap):
+    if recorded is None and (ep.end is None or ep.gap or ep.end.abnormal):
         why = ("a recorder restart fell inside the episode" if ep.gap else
-               "the recording ends inside the episode")
+               "the recording ends inside the episode" if ep.end is None else
+               f"the episode ended abnormally: {ep.end.abnormal}")
         report.notes.append(f"episode {ep.episode}: no recorded decision for step {d.step} "
                             f"({why}): compared up to step {d.step - 1}")
         return False
@@ -149,7 +154,8 @@ def closed_loop(episodes, params, cfg, model_name: str = "") -> Report:
                 d = agent.decide(belief)
                 if on_track:
                     on_track = _compare(report, ep, d, ep.decisions.get(d.step))
-                    if (ep.end is None or ep.gap) and ep.decisions.get(d.step) is None:
+                    cut = ep.end is None or ep.gap or ep.end.abnormal
+                    if cut and ep.decisions.get(d.step) is None:
                         break  # the recording has no more of it (noted)
                 if d.action is None or (cap and agent.steps_done >= cap):
                     break
@@ -160,6 +166,13 @@ def closed_loop(episodes, params, cfg, model_name: str = "") -> Report:
                                            what=str(e)))
     report.notes += [f"borrowed {b}" for b in dict.fromkeys(world.borrowed)]
     return report
+
+def abnormal_episodes(episodes) -> list[dict]:
+    """The recorded episodes that ended abnormally (``EpisodeEvent.abnormal``)."""
+    return [dict(episode=ep.episode, object_id=ep.object_id, abnormal=ep.end.abnormal,
+                 step=ep.end.header.step, unobserved=list(ep.end.unobserved))
+            for ep in episodes.values() if ep.end is not None and ep.end.abnormal]
+
 
 def evaluate_run(reader, mode: str, config_file: str | None, sets: list[str],
                  model_arg: str | None) -> Report:
@@ -177,6 +190,7 @@ def evaluate_run(reader, mode: str, config_file: str | None, sets: list[str],
     params, source = load_model(cfg, reader.models, model_arg, recorded_ids)
     fn = offline if mode == "offline" else closed_loop
     report = fn(episodes, params, cfg, f"{params.model_id} ({source})")
+    report.abnormal = abnormal_episodes(episodes)
     if bad:
         report.notes.append(f"{bad} recorded message(s) did not decode and were ignored")
     if reader.truncated:

@@ -22,8 +22,10 @@ from shared.contract.keys import chunk
 from shared.contract.model_check import check_model_reply
 from shared.limits import N_SAMPLES, PARTICLES
 
-SCHEMA_VERSION = 3  # 2: category names (beliefs, decisions, replies), ModelReply.vocab;
-# 3: queries carry their client's timeout_s
+SCHEMA_VERSION = 4  # 2: category names (beliefs, decisions, replies), ModelReply.vocab;
+# 3: queries carry their client's timeout_s; 4: EpisodeEvent "resume" (performed) and the
+# abnormal end (abnormal, unobserved)
+ABNORMAL_ENDS = ("timeout", "bad_decision", "interrupted")  # EpisodeEvent.abnormal
 
 
 class Header(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
@@ -106,7 +108,12 @@ def _categories(field: str, names: list[str], n_columns: int) -> None:
 
 
 class EpisodeEvent(Message, tag="episode_event"):
-    event: Literal["start", "end"]
+    """``start`` opens episode ``header.episode``; ``resume`` repeats the start for a service
+    that (re)joined during it, at step ``header.step``, with the actions ``performed`` at
+    steps 1..step (a receiver that knows the episode keeps its state); ``end`` closes it, and
+    ``abnormal`` says why it did not end by a decision ("" = it did)."""
+
+    event: Literal["start", "resume", "end"]
     object_id: str
     seed: int
     world: str
@@ -115,10 +122,24 @@ class EpisodeEvent(Message, tag="episode_event"):
     action_modality: dict[str, str] = {}  # the world's actions -> modality they sense
     action_duration: dict[str, float] = {}  # seconds each action takes
     initial: list[str] = []  # actions performed at step 0, before the first decision
+    performed: list[str] = []  # resume: the action of each step 1..header.step, in order
+    abnormal: str = ""  # end: one of ABNORMAL_ENDS, or "" (ended by a decision)
+    unobserved: list[str] = []  # end: actions performed whose observation no decision used
 
     def __post_init__(self):
         v.name("object_id", self.object_id)
         v.name("world", self.world)
+        if self.abnormal and (self.event != "end" or self.abnormal not in ABNORMAL_ENDS):
+            raise ContractError("abnormal", f"{self.abnormal!r}: an end event's one of "
+                                f"{', '.join(ABNORMAL_ENDS)} (or empty)", "unknown_name")
+        if self.performed and self.event != "resume":
+            raise ContractError("performed", "only a resume event lists the actions performed")
+        if self.event == "resume" and len(self.performed) != self.header.step:
+            raise ContractError("performed", f"lists {len(self.performed)} actions for step "
+                                f"{self.header.step}")
+        for f in ("performed", "unobserved"):
+            for i, a in enumerate(getattr(self, f)):
+                v.key_chunk(f"{f}[{i}]", a)
         for a, d in self.action_duration.items():
             if v.number(f"action_duration.{a}", d, maximum=v.MAX_ACTION_S) <= 0:  # a cost
                 raise ContractError(f"action_duration.{a}", f"must be > 0 seconds, got {d}")
@@ -127,10 +148,11 @@ class EpisodeEvent(Message, tag="episode_event"):
                 if a not in self.action_modality:
                     raise ContractError(f"action_duration.{a}", "not an action of "
                                         "action_modality", "unknown_name")
-            for i, a in enumerate(self.initial):
-                if a not in self.action_modality:
-                    raise ContractError(f"initial[{i}]", f"{a!r} is not an action of "
-                                        "action_modality", "unknown_name")
+            for f in ("initial", "performed"):
+                for i, a in enumerate(getattr(self, f)):
+                    if a not in self.action_modality:
+                        raise ContractError(f"{f}[{i}]", f"{a!r} is not an action of "
+                                            "action_modality", "unknown_name")
 
 
 class RawSensing(Message, tag="raw_sensing"):

@@ -59,16 +59,24 @@ class InferenceService(Service):
         e = ev.header.episode
         if ev.event == "end":
             return  # its bags stay (see KEEP_EPISODES): late features still count
+        known = self.episodes.get(e)
+        if known is not None:  # a repeated start, or a resume for another service: the
+            # bags stay; a planner that rejoined needs the belief of the current step again
+            if ev.event == "resume" and known.recognised == ev.header.step:
+                self._publish(known, known.recognised, known.belief)
+            return
         am = action_map(self.params.modalities, ev.action_modality)
         initial = initial_modalities(am, ev.initial)
         self.action_modality = am
-        bags = EpisodeBags(e, ev.seed, ev.object_id, initial)
+        # Joining at a resume: the steps before it are recognised once, as the resumed step.
+        catch_up = ev.header.step if ev.event == "resume" else 0
+        bags = EpisodeBags(e, ev.seed, ev.object_id, initial, catch_up=catch_up)
         self.episodes[e] = bags
         # A few recent episodes stay: on a replayed or congested bus the next episode's start
         # can overtake this episode's last features, which must still be recognised.
         for old in sorted(self.episodes)[:-KEEP_EPISODES]:
             del self.episodes[old]
-        if not initial:
+        if not initial and not catch_up:
             self._recognise(bags, [0])
         for f in self.early.release(e):
             self.on_features(f, "")
@@ -91,9 +99,12 @@ class InferenceService(Service):
         n = self.cfg.inference.n_samples
         for step, belief in recognise_due(self.params, bags, due, n, self.kwargs):
             self.counters["beliefs"] += 1
-            self.publish(keys.belief(self.robot), m.BeliefMsg(
-                header=self.header(bags.episode, step), belief=belief_state(belief),
-                model_id=self.model_id, object_id=bags.object_id, categories=self.categories))
+            self._publish(bags, step, belief)
+
+    def _publish(self, bags: EpisodeBags, step: int, belief) -> None:
+        self.publish(keys.belief(self.robot), m.BeliefMsg(
+            header=self.header(bags.episode, step), belief=belief_state(belief),
+            model_id=self.model_id, object_id=bags.object_id, categories=self.categories))
 
     # -- queries -------------------------------------------------------------------------------
     def posterior_cost(self, q: m.PosteriorQuery) -> tuple[float, str]:

@@ -62,6 +62,13 @@ class LiveEpisode:
     def __init__(self, params, event: m.EpisodeEvent, settings: PlannerSettings):
         self.agent = EpisodeAgent.of_event(params, settings, event)
 
+    def replay(self, performed: list[str]) -> None:
+        """The actions of steps 1..n were performed (an episode joined at a resume). Greedy,
+        cost-aware and random decisions depend only on what is observed and the step; lazy
+        greedy's bounds start afresh."""
+        for action in performed:
+            self.agent.record(self.agent.action_modality[action])
+
     def decide(self, belief, step: int):
         """(decision, compute ms) after the belief of `step` (i.e. for step + 1), or None if
         that belief is not the one this episode waits for (stale or duplicate)."""

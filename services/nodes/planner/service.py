@@ -102,8 +102,13 @@ class PlannerService(Service):
         if ev.event == "end":
             self.episodes.pop(e, None)
             return
+        if e in self.episodes:
+            return  # a repeated start, or a resume for another service: the agent goes on
         self._set_actions(ev.action_modality, ev.action_duration)
-        self.episodes = {e: LiveEpisode(self.params, ev, self.settings)}
+        live = LiveEpisode(self.params, ev, self.settings)
+        if ev.event == "resume":  # joined mid-episode: the steps taken so far
+            live.replay(ev.performed)
+        self.episodes = {e: live}
         for b in self.early.release(e):
             self.on_belief(b, "")
 

@@ -4,19 +4,28 @@ Episode i (1, 2, ...) on object o gets seed ``episode_seed(episode.seed, i, o)``
 ``EpisodeEvent`` start, performs the initial actions (step 0) and publishes their
 ``RawSensing``; each ``Decision`` for the current (episode, step) is performed as the next step;
 a stop decision (action None), the ``max_actions`` cap, a bad action or no decision within
-``decision_timeout_s`` ends the episode (``EpisodeEvent`` end) and the next object starts.
+``decision_timeout_s`` ends the episode (``EpisodeEvent`` end; the last two are ``abnormal``,
+with the actions whose observation no decision used) and the next object starts.
 Episodes start once every service named in ``episode.wait_for`` has a liveliness token.
+
+The driver follows those tokens during an episode (``ServiceWatch``): when a service whose state
+the episode feeds (features, inference, planner) leaves and comes back, or a new instance of it
+appears, it re-sends what that state needs once every awaited service is present again: an
+``EpisodeEvent`` resume (the start's fields, the step and the actions performed so far), and,
+for features or inference, every ``RawSensing`` of the episode so far. The services treat a
+resume and repeated observations idempotently, so the episode goes on where it stopped instead
+of waiting out ``decision_timeout_s`` (which is re-armed).
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from services.nodes.simdriver.watch import ServiceWatch
 from shared.agentconfig import AgentConfig
 from shared.bus.service import Service
 from shared.config import ConfigError
@@ -38,6 +47,10 @@ class CurrentEpisode:
     performed: set[str] = field(default_factory=set)  # actions done so far
     n_actions: int = 0  # actions performed after step 0
     deadline: float = 0.0  # monotonic time by which the next decision must arrive
+    start: m.EpisodeEvent | None = None  # the start event (a resume repeats it)
+    decided: list[str] = field(default_factory=list)  # the action of each step 1..step
+    raws: list[m.RawSensing] = field(default_factory=list)  # every observation so far
+    resumes: int = 0
 
 
 class SimDriver(Service):
@@ -67,31 +80,26 @@ class SimDriver(Service):
         self.index = 0  # episodes started so far
         self.current: CurrentEpisode | None = None
         self.done = False
-        self._present: set[str] = set()
-        self._lock = threading.Lock()
-        self.own(self.bus.watch_alive(keys.alive(self.robot, "**"), self._on_alive))
+        self.watch = ServiceWatch(self.cfg.episode.wait_for)
+        self.own(self.bus.watch_alive(keys.alive(self.robot, "**"), self.watch.on_alive))
         self.subscribe(keys.decision(self.robot), m.Decision, self.on_decision)
 
-    def _on_alive(self, key: str, alive: bool) -> None:
-        service = key.split("/")[-2]
-        with self._lock:  # zenoh thread: only update the set
-            (self._present.add if alive else self._present.discard)(f"{key}|{service}")
-
     def _ready(self) -> bool:
-        with self._lock:
-            present = {k.split("|")[1] for k in self._present}
-        return all(s in present for s in self.cfg.episode.wait_for)
+        return self.watch.ready()
 
     # -- episodes ----------------------------------------------------------------------------
     def tick(self) -> None:
+        rejoined = self.watch.update()
         if self.done:
             return
+        if self.current is not None and rejoined and self.watch.ready():
+            self.resume(rejoined)
         if self.current is None:
             if self._ready():
                 self.start_next()
             return
         if time.monotonic() > self.current.deadline:
-            self.end_episode("timeout")
+            self.end_episode("timeout", abnormal="timeout")
 
     def start_next(self) -> None:
         ep = self.cfg.episode
@@ -104,12 +112,14 @@ class SimDriver(Service):
         object_id = self.objects[(self.index - 1) % n]
         seed = episode_seed(ep.seed, self.index, object_id)
         self.current = CurrentEpisode(self.index, object_id, seed)
+        self.watch.synced()
         w = self.world
-        self.publish(keys.episode(self.robot), m.EpisodeEvent(
+        self.current.start = m.EpisodeEvent(
             header=self.header(self.index, 0), event="start", object_id=object_id, seed=seed,
             world=w.name, label=self.labelled.label(object_id),
             action_modality=dict(w.action_modality), action_duration=dict(w.action_duration),
-            initial=list(ep.initial)))
+            initial=list(ep.initial))
+        self.publish(keys.episode(self.robot), self.current.start)
         for action in ep.initial:
             self.perform(action, 0)
         self._arm()
@@ -122,20 +132,57 @@ class SimDriver(Service):
         rng = np.random.default_rng(action_seed(cur.seed, step, action))
         raw = self.world.perform(cur.object_id, action, rng)
         cur.performed.add(action)
-        self.publish(keys.raw(self.robot, action), m.RawSensing(
+        if step > 0:
+            cur.decided.append(action)
+        msg = m.RawSensing(
             header=self.header(cur.episode, step), object_id=raw.object_id, action=action,
             modality=raw.modality, duration_s=float(raw.duration_s),
-            data={k: np.asarray(v) for k, v in raw.data.items()}))
+            data={k: np.asarray(v) for k, v in raw.data.items()})
+        cur.raws.append(msg)
+        self.publish(keys.raw(self.robot, action), msg)
 
-    def end_episode(self, reason: str) -> None:
+    def resume(self, rejoined: set[str]) -> None:
+        """Re-send what the (re)joined services need to go on with the current episode."""
         cur = self.current
+        self.watch.synced()
+        cur.resumes += 1
+        self.counters["resumes"] += 1
+        again = {"features", "inference"} & rejoined
+        log.info("episode %d step %d: %s back; resuming (%s)", cur.episode, cur.step,
+                 ", ".join(sorted(rejoined)), f"{len(cur.raws)} observation(s) re-sent"
+                 if again else "episode state only")
+        ev = cur.start
+        self.publish(keys.episode(self.robot), m.EpisodeEvent(
+            header=self.header(cur.episode, cur.step), event="resume",
+            object_id=ev.object_id, seed=ev.seed, world=ev.world, label=ev.label,
+            action_modality=ev.action_modality, action_duration=ev.action_duration,
+            initial=ev.initial, performed=list(cur.decided)))
+        if again:
+            for raw in cur.raws:
+                raw.header = self.header(cur.episode, raw.header.step)
+                self.publish(keys.raw(self.robot, raw.action), raw)
+        self._arm()
+
+    def end_episode(self, reason: str, abnormal: str = "", start_next: bool = True) -> None:
+        """End the current episode; ``abnormal`` (``m.ABNORMAL_ENDS``) when no decision
+        ended it: the actions of the last step then had no decision using them."""
+        cur = self.current
+        unobserved = []
+        if abnormal:
+            unobserved = [r.action for r in cur.raws if r.header.step == cur.step]
+            self.counters["abnormal_episodes"] += 1
+            log.warning("episode %d (%s) ended abnormally: %s at step %d; no decision used "
+                        "%s", cur.episode, cur.object_id, abnormal, cur.step,
+                        ", ".join(unobserved) or "-")
         self.publish(keys.episode(self.robot), m.EpisodeEvent(
             header=self.header(cur.episode, cur.step), event="end",
             object_id=cur.object_id, seed=cur.seed, world=self.world.name,
-            label=self.labelled.label(cur.object_id), reason=reason))
+            label=self.labelled.label(cur.object_id), reason=reason, abnormal=abnormal,
+            unobserved=unobserved))
         self.counters["episodes"] += 1
         self.current = None
-        self.start_next()
+        if start_next:
+            self.start_next()
 
     def on_decision(self, msg: m.Decision, key: str) -> None:
         cur = self.current
@@ -149,7 +196,7 @@ class SimDriver(Service):
             return
         if msg.action not in self.world.action_modality or msg.action in cur.performed:
             log.warning("episode %d: bad decision %r", cur.episode, msg.action)
-            self.end_episode("bad_decision")
+            self.end_episode("bad_decision", abnormal="bad_decision")
             return
         cap = self.cfg.episode.max_actions
         if cap and cur.n_actions >= cap:
@@ -160,6 +207,11 @@ class SimDriver(Service):
         self._arm()
 
     def teardown(self) -> None:
+        if getattr(self, "current", None) is not None and self.bus is not None:
+            try:  # stopped inside an episode: say so (the session is still open)
+                self.end_episode("interrupted", abnormal="interrupted", start_next=False)
+            except Exception as e:  # noqa: BLE001 - a closing bus must not hide the rest
+                log.warning("could not publish the interrupted episode's end: %s", e)
         close = getattr(getattr(self, "world", None), "close", None)
         if close:
             close()

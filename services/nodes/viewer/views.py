@@ -108,13 +108,19 @@ class LoopLogger:
 
     def _on_EpisodeEvent(self, ev: m.EpisodeEvent, t_ns: int) -> None:
         self._time(ev.header)
+        level = "INFO"
         if ev.event == "start":
             text = (f"episode {ev.header.episode} start: {ev.object_id} (world {ev.world}, "
                     f"seed {ev.seed}, label {ev.label})")
+        elif ev.event == "resume":
+            text = f"episode {ev.header.episode} resumed at step {ev.header.step}"
         else:
             text = f"episode {ev.header.episode} end: {ev.object_id} ({ev.reason or 'done'})"
-        self._log("log/episodes", rr.TextLog(text, level="INFO"))
-        self._log("episode/boundary", rr.Scalars([1.0 if ev.event == "start" else 0.0]))
+            if ev.abnormal:
+                level, text = "WARN", f"{text}: ABNORMAL ({ev.abnormal})"
+        self._log("log/episodes", rr.TextLog(text, level=level))
+        if ev.event != "resume":
+            self._log("episode/boundary", rr.Scalars([1.0 if ev.event == "start" else 0.0]))
 
     def _on_RawSensing(self, raw: m.RawSensing, t_ns: int) -> None:
         self.sim_time += raw.duration_s

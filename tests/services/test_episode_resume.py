@@ -1,0 +1,237 @@
+"""Episodes that survive a service's restart, service by service on the in-memory bus: the sim
+driver notices a service leave and come back (liveliness) and re-sends the episode; inference
+and the planner take the re-sent messages idempotently and resume where the episode was; an
+episode no decision ended is marked abnormal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from agent_fixtures import agent_sets
+
+from services.nodes.inference.service import InferenceService
+from services.nodes.planner.service import PlannerService
+from services.nodes.simdriver.service import SimDriver
+from services.nodes.simdriver.watch import ServiceWatch
+from shared.agentconfig import AgentConfig
+from shared.bus.memory import MemoryBus
+from shared.config import load_config
+from shared.contract import ContractError, decode, encode, keys
+from shared.contract import messages as m
+
+ROBOT = "resume_bot"
+AM = {"look": "v", "grasp": "h", "hit": "ah", "shake": "as"}
+
+
+def _service(cls, sets, bus):
+    cfg = load_config(AgentConfig, None, [f"bus.robot={ROBOT}", *sets])
+    s = cls(cfg, bus)
+    s.setup()
+    return s
+
+
+def _drain(*services) -> None:
+    while any([s.process() for s in services]):
+        pass
+
+
+def _sent(bus, kind: str, cls):
+    return [decode(p, cls) for k, p in bus.published if keys.parse(k).kind == kind]
+
+
+def test_watch_reports_a_service_that_left_and_came_back():
+    w = ServiceWatch(["features", "inference", "observer"])
+    inf = keys.alive(ROBOT, "inference", "i1")
+    for k in (keys.alive(ROBOT, "features", "f1"), inf, keys.alive(ROBOT, "observer", "o")):
+        w.on_alive(k, True)
+    assert w.update() == {"features", "inference"} and w.ready()
+    w.synced()
+    assert w.update() == set()
+    w.on_alive(inf, False)
+    assert w.update() == set() and not w.ready() and w.missing() == ["inference"]
+    w.on_alive(inf, True)  # the same instance name again: a restart
+    assert w.update() == {"inference"} and w.ready()
+    w.synced()
+    w.on_alive(keys.alive(ROBOT, "inference", "i2"), True)  # a second instance joins
+    w.on_alive(keys.alive(ROBOT, "observer", "o2"), True)  # not a service with state
+    assert w.update() == {"inference"}
+
+
+@pytest.fixture
+def driver(model_dir, exp1_dir):
+    bus = MemoryBus()
+    sets = agent_sets(model_dir, exp1_dir, ("object01", "object02"))
+    s = _service(SimDriver, [*sets, 'episode.wait_for=["features","inference","planner"]'],
+                 bus)
+    tokens = {name: bus.token(keys.alive(ROBOT, name, name))
+              for name in ("features", "inference", "planner")}
+    s.tick()
+    return bus, s, tokens
+
+
+def _decide(bus, s, episode, step, action):
+    bus.publish(keys.decision(ROBOT), encode(m.Decision(
+        header=m.header(ROBOT, "planner/x", episode, step), action=action, policy="greedy",
+        gains={}, remaining=m.Gain(0.0, 0.0), n_evals=0, compute_ms=0.0)))
+    _drain(s)
+
+
+def test_driver_resends_the_episode_to_a_service_that_came_back(driver):
+    bus, s, tokens = driver
+    _decide(bus, s, 1, 1, "grasp")
+    n_raw = len(_sent(bus, "raw", m.RawSensing))
+    tokens["inference"].undeclare()
+    s.tick()
+    assert len(_sent(bus, "episode", m.EpisodeEvent)) == 1  # only the start: it waits
+    tokens["inference"] = bus.token(keys.alive(ROBOT, "inference", "inference"))
+    s.tick()
+    events = _sent(bus, "episode", m.EpisodeEvent)
+    assert [(e.event, e.header.episode, e.header.step) for e in events] == [
+        ("start", 1, 0), ("resume", 1, 1)]
+    resume = events[1]
+    assert resume.performed == ["grasp"] and resume.seed == events[0].seed
+    assert resume.initial == ["look"] and resume.action_modality == events[0].action_modality
+    again = [(r.action, r.header.step, r.header.episode)
+             for r in _sent(bus, "raw", m.RawSensing)[n_raw:]]
+    assert again == [("look", 0, 1), ("grasp", 1, 1)]
+    first = _sent(bus, "raw", m.RawSensing)[:n_raw]
+    assert all(np.array_equal(a.data["counts"], b.data["counts"])
+               for a, b in zip(first, _sent(bus, "raw", m.RawSensing)[n_raw:], strict=True))
+    s.tick()  # nothing new: no second resume
+    assert len(_sent(bus, "episode", m.EpisodeEvent)) == 2
+    # The planner alone back: the episode state, no observations re-sent.
+    tokens["planner"].undeclare()
+    s.tick()
+    tokens["planner"] = bus.token(keys.alive(ROBOT, "planner", "planner"))
+    s.tick()
+    assert _sent(bus, "episode", m.EpisodeEvent)[-1].event == "resume"
+    assert len(_sent(bus, "raw", m.RawSensing)) == n_raw + 2
+    _decide(bus, s, 1, 2, None)  # the resumed episode ends by its decision: normal
+    end = [e for e in _sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][0]
+    assert (end.reason, end.abnormal, end.unobserved) == ("stop", "", [])
+    assert s.counters["resumes"] == 2 and s.counters["abnormal_episodes"] == 0
+
+
+def test_driver_marks_an_episode_that_timed_out_as_abnormal(driver):
+    bus, s, _ = driver
+    _decide(bus, s, 1, 1, "grasp")
+    s.current.deadline = 0.0  # no decision in time
+    s.tick()
+    end = [e for e in _sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][0]
+    assert (end.reason, end.abnormal, end.unobserved, end.header.step) == (
+        "timeout", "timeout", ["grasp"], 1)
+    _decide(bus, s, 2, 1, "fly")  # not an action of the world
+    end2 = [e for e in _sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][1]
+    assert (end2.header.episode, end2.abnormal, end2.unobserved) == (2, "bad_decision", [])
+    assert s.counters["abnormal_episodes"] == 2
+
+
+def test_driver_stopped_inside_an_episode_ends_it_interrupted(driver):
+    bus, s, _ = driver
+    s.teardown()
+    end = _sent(bus, "episode", m.EpisodeEvent)[-1]
+    assert (end.event, end.abnormal, end.unobserved) == ("end", "interrupted", ["look"])
+    assert [e.event for e in _sent(bus, "episode", m.EpisodeEvent)] == ["start", "end"]
+
+
+def _event(what, step=0, performed=()):
+    return m.EpisodeEvent(header=m.header(ROBOT, "simdriver/x", 1, step), event=what,
+                          object_id="o", seed=9, world="w", action_modality=AM,
+                          initial=["look"], performed=list(performed))
+
+
+def _features(step, action, counts):
+    return m.Features(header=m.header(ROBOT, "features/x", 1, step), object_id="o",
+                      action=action, modality=AM[action], counts=np.array(counts, np.int64))
+
+
+def _bags(params):
+    rng = np.random.default_rng(3)
+    return {a: rng.integers(0, 4, params.phi[params.modalities.index(mod)].shape[1])
+            for a, mod in AM.items()}
+
+
+def test_inference_resumes_once_without_double_counting(model_dir, exp1_dir):
+    """A restarted inference joins at the resume of step 2 and gets every bag again (twice
+    for one): one belief, for step 2, equal to the uninterrupted inference's."""
+    ref_bus, bus = MemoryBus(), MemoryBus()
+    ref = _service(InferenceService, agent_sets(model_dir, exp1_dir), ref_bus)
+    bags = _bags(ref.params)
+    steps = [(0, "look"), (1, "grasp"), (2, "hit")]
+    ref_bus.publish(keys.episode(ROBOT), encode(_event("start")))
+    for step, a in steps:
+        ref_bus.publish(keys.features(ROBOT, AM[a]), encode(_features(step, a, bags[a])))
+    _drain(ref)
+    expected = _sent(ref_bus, "belief", m.BeliefMsg)
+    assert [b.header.step for b in expected] == [0, 1, 2]
+
+    new = _service(InferenceService, agent_sets(model_dir, exp1_dir), bus)
+    bus.publish(keys.episode(ROBOT), encode(_event("resume", 2, ["grasp", "hit"])))
+    for i, (step, a) in enumerate([*steps, (1, "grasp")]):
+        bus.publish(keys.features(ROBOT, AM[a]), encode(_features(step, a, bags[a])))
+        _drain(new)
+        if i < 2:
+            assert not _sent(bus, "belief", m.BeliefMsg)  # catching up: steps 0, 1 not alone
+    (b,) = _sent(bus, "belief", m.BeliefMsg)
+    assert b.header.step == 2 and b.belief.observed == expected[2].belief.observed
+    assert np.array_equal(b.belief.posterior, expected[2].belief.posterior)
+    assert new.episodes[1].observation.keys() == {"v", "h", "ah"}
+
+    # A resume for a service that is not inference: the kept belief again, the bags stay.
+    ref_bus.publish(keys.episode(ROBOT), encode(_event("resume", 2, ["grasp", "hit"])))
+    ref_bus.publish(keys.episode(ROBOT), encode(_event("start")))  # a repeated start
+    _drain(ref)
+    again = _sent(ref_bus, "belief", m.BeliefMsg)[3:]
+    assert [x.header.step for x in again] == [2]
+    assert np.array_equal(again[0].belief.posterior, expected[2].belief.posterior)
+    assert ref.episodes[1].recognised == 2 and len(ref.episodes[1].observation) == 3
+
+
+def test_planner_joining_at_a_resume_decides_as_the_uninterrupted_one(model_dir, exp1_dir):
+    """A restarted planner gets the resume of step 1 (grasp performed) and the belief of step
+    1: its decision for step 2 equals the one of a planner that saw the whole episode."""
+    inf_bus = MemoryBus()
+    inf = _service(InferenceService, agent_sets(model_dir, exp1_dir), inf_bus)
+    bags = _bags(inf.params)
+    inf_bus.publish(keys.episode(ROBOT), encode(_event("start")))
+    for step, a in [(0, "look"), (1, "grasp")]:
+        inf_bus.publish(keys.features(ROBOT, AM[a]), encode(_features(step, a, bags[a])))
+    _drain(inf)
+    b0, b1 = _sent(inf_bus, "belief", m.BeliefMsg)
+
+    ref_bus, bus = MemoryBus(), MemoryBus()
+    ref = _service(PlannerService, agent_sets(model_dir, exp1_dir), ref_bus)
+    for msg, key in ((_event("start"), keys.episode(ROBOT)), (b0, keys.belief(ROBOT))):
+        ref_bus.publish(key, encode(msg))
+    _drain(ref)
+    (d1,) = _sent(ref_bus, "decision", m.Decision)
+    assert d1.action == "grasp", "the test's bags make grasp the first choice"
+    ref_bus.publish(keys.belief(ROBOT), encode(b1))
+    _drain(ref)
+    d2 = _sent(ref_bus, "decision", m.Decision)[1]
+
+    new = _service(PlannerService, agent_sets(model_dir, exp1_dir), bus)
+    for msg, key in ((_event("resume", 1, ["grasp"]), keys.episode(ROBOT)),
+                     (b0, keys.belief(ROBOT)), (b1, keys.belief(ROBOT)),
+                     (_event("resume", 1, ["grasp"]), keys.episode(ROBOT)),
+                     (b1, keys.belief(ROBOT))):
+        bus.publish(key, encode(msg))
+    _drain(new)
+    (got,) = _sent(bus, "decision", m.Decision)  # b0 is stale, b1 decided once
+    assert (got.header.step, got.action) == (2, d2.action)
+    assert {a: g.value for a, g in got.gains.items()} == {a: g.value for a, g in d2.gains.items()}
+
+
+@pytest.mark.parametrize("fields, field", [
+    ({"event": "start", "abnormal": "timeout"}, "abnormal"),
+    ({"event": "end", "abnormal": "tired"}, "abnormal"),
+    ({"event": "start", "performed": ["grasp"]}, "performed"),
+    ({"event": "resume", "performed": []}, "performed"),  # header step 1: one action needed
+    ({"event": "resume", "performed": ["fly"]}, "performed[0]"),
+    ({"event": "end", "unobserved": ["Not A Name"]}, "unobserved[0]"),
+])
+def test_episode_event_refuses_inconsistent_marks(fields, field):
+    with pytest.raises(ContractError) as e:
+        m.EpisodeEvent(header=m.header(ROBOT, "simdriver/x", 1, 1), object_id="o", seed=1,
+                       world="w", action_modality=AM, **fields)
+    assert e.value.field == field
