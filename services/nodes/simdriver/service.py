@@ -6,7 +6,7 @@ Episode i (1, 2, ...) on object o gets seed ``episode_seed(episode.seed, i, o)``
 a stop decision (action None), the ``max_actions`` cap, a bad action or no decision within
 ``decision_timeout_s`` ends the episode (``EpisodeEvent`` end; the last two are ``abnormal``,
 with the actions whose observation no decision used) and the next object starts.
-Episodes start once every service named in ``episode.wait_for`` has a liveliness token.
+Each episode starts once every service named in ``episode.wait_for`` has a liveliness token.
 
 The driver follows those tokens during an episode (``ServiceWatch``): when a service whose state
 the episode feeds (features, inference, planner) leaves and comes back, or a new instance of it
@@ -181,8 +181,12 @@ class SimDriver(Service):
             unobserved=unobserved))
         self.counters["episodes"] += 1
         self.current = None
-        if start_next:
+        if not start_next:
+            return
+        if self._ready():
             self.start_next()
+        else:  # tick starts it once they are back
+            log.warning("next episode waits for %s", ", ".join(self.watch.missing()))
 
     def on_decision(self, msg: m.Decision, key: str) -> None:
         cur = self.current
