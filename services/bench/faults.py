@@ -27,6 +27,11 @@ query answered or refused busy within its timeout, the recovery after.
 --planner-kills N: --queries (2000) plan queries at --query-rate (4/s) while the planner is
 SIGKILLed N times, with each of --replicas (1 and 2) planner replicas
 (``services.bench.planner_kills``): queries answered, refused, lost.
+
+--service-kills N: inference, features and the router killed mid-episode N times each (the
+router down --outage-s) on a running stack (``services.bench.service_kills``): episodes
+completed with all their observations, time from the service being back to the episode
+resuming, publications missing from the recording.
 """
 
 from __future__ import annotations
@@ -41,7 +46,7 @@ from services.bench.load import add_load_argument, check_load, cpu_load
 
 HELP = ("fault tolerance: fuzzed payloads on every key and query of a running stack (--fuzz), "
         "recorder kills (--recorder-kills), a query flood (--flood), planner kills "
-        "(--planner-kills)")
+        "(--planner-kills), service and router kills mid-episode (--service-kills)")
 ROBOT = "fuzz_bot"
 SERVICES = ("features", "inference", "planner", "simdriver", "recorder", "viewer")
 TLS_KINDS = {"decision", "status", "model"}  # what deploy/zenoh/router-tls.json5 lets a
@@ -70,6 +75,11 @@ def add_arguments(p) -> None:
     p.add_argument("--replicas", default="1,2", help="planner kills: replicas to try, e.g. 1,2")
     p.add_argument("--queries", type=int, default=2000, help="planner kills: queries sent")
     p.add_argument("--query-rate", type=float, default=4.0, help="planner kills: queries/s")
+    p.add_argument("--service-kills", type=int, default=0, metavar="N",
+                   help="inference, features and the router each killed N times mid-episode "
+                        "(e.g. 5)")
+    p.add_argument("--outage-s", type=float, default=3.0,
+                   help="service kills: seconds the killed router stays down")
     p.add_argument("--transport", choices=("tcp", "tls", "both"), default="both")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rate", type=float, default=400.0, help="payloads sent per second")
@@ -288,7 +298,7 @@ def _run(args) -> int:
 
         out["recorder_kills"] = run_kills(args)
         print_kills(out["recorder_kills"])
-    if args.flood or args.planner_kills:
+    if args.flood or args.planner_kills or args.service_kills:
         out |= _overload(args)
     code, fuzz = 0, args.fuzz if args.fuzz is not None else (0 if out else 10_000)
     if fuzz:
@@ -326,7 +336,8 @@ def run_fuzz(args, n: int) -> tuple[int, list[dict]]:
 
 
 def _overload(args) -> dict:
-    """--flood and --planner-kills, each with the load averages before and after."""
+    """--flood, --service-kills and --planner-kills, each with the load averages before and
+    after."""
     from services.bench.flood import flood
     from services.bench.load import load_average
     from services.bench.planner_kills import planner_kills
@@ -343,6 +354,12 @@ def _overload(args) -> dict:
     if args.flood:
         out["flood"] = measured(lambda: flood(tmp / "flood", model, data, args.factor,
                                               args.seconds, args.query_timeout or 5.0))
+    if args.service_kills:
+        from services.bench.service_kills import print_kills, service_kills
+
+        out["service_kills"] = measured(lambda: service_kills(
+            tmp / "service-kills", model, data, args.service_kills, args.outage_s))
+        print_kills(out["service_kills"])
     if args.planner_kills:
         out["planner_kills"] = [measured(lambda n=n: planner_kills(
             tmp / f"kills{n}", model, data, n, args.queries, args.query_rate,

@@ -37,16 +37,19 @@ STACK = ("features", "inference", "planner", "simdriver")
 
 
 def spec_file(path: Path, endpoint: str, sets: list[str], names: list[str],
-              restart: str = "never", robot: str = ROBOT) -> Path:
-    """A launch spec: a router on ``endpoint``, then ``names`` (``planner_b`` runs a planner)."""
+              restart: str = "never", robot: str = ROBOT, router: bool = True,
+              args: dict[str, list[str]] | None = None, backoff_s=(0.5, 10.0)) -> Path:
+    """A launch spec: a router on ``endpoint`` (unless ``router`` is False: the caller runs
+    one), then ``names`` (``planner_b`` runs a planner), with ``args`` per name."""
     lines = ["[launch]", f'robot = "{robot}"', f'connect = "{endpoint}"',
-             "ready_timeout_s = 180", "grace_s = 10", "backoff_s = [0.5, 10.0]", "set = [",
-             *(f"  {json.dumps(s)}," for s in sets), "]", "[[process]]", 'name = "router"',
-             'service = "router"', 'restart = "never"',
-             f'command = ["saguri", "router", "--listen", "{endpoint}"]']
+             "ready_timeout_s = 180", "grace_s = 10", f"backoff_s = {list(backoff_s)}",
+             "set = [", *(f"  {json.dumps(s)}," for s in sets), "]"]
+    if router:
+        lines += ["[[process]]", 'name = "router"', 'service = "router"', 'restart = "never"',
+                  f'command = ["saguri", "router", "--listen", "{endpoint}"]']
     for name in names:
         lines += ["[[process]]", f'name = "{name}"', f'run = "{name.split("_")[0]}"',
-                  f'restart = "{restart}"']
+                  f'restart = "{restart}"', f"args = {json.dumps((args or {}).get(name, []))}"]
     path.write_text("\n".join(lines) + "\n")
     return path
 

@@ -95,3 +95,25 @@ def test_a_loss_on_one_key_is_no_hole_when_another_key_overtook_it():
     assert (x["lost"], x["holes"], x["open_chunk"]) == (6, 0, 6) and x["within_open_chunk"]
     kept = {i: 0.002 for i in [*range(13), 14, 15]}  # 13 lost but 15 on its key kept
     assert losses(sent, 0.0, 0.195, kept, 8192, 0.2)["holes"] == 1
+
+
+def test_service_kills_counts_holes_in_each_publishers_sequence():
+    from services.bench.service_kills import missing_publications
+    from shared.contract import encode, keys
+    from shared.contract import messages as m
+    from shared.recording.reader import Record
+
+    def rec(key, source, seq, t):
+        msg = m.Status(header=m.header("b", source), service="x", instance="y")
+        if "/decision" in key:
+            msg = m.Decision(header=m.header("b", source, 1, 1), action=None, policy="greedy",
+                             gains={}, remaining=m.Gain(0.0, 0.0), n_evals=0, compute_ms=0.0)
+        msg.header.seq = seq
+        return Record(key, encode(msg), t, 0, seq, type(msg).__name__)
+
+    d = keys.decision("b")
+    records = [rec(d, "planner/a", 0, 1), rec(d, "planner/a", 1, 2), rec(d, "planner/b", 0, 3),
+               rec(d, "planner/a", 4, 4),  # 2 and 3 lost
+               rec(d, "planner/a", 0, 5), rec(d, "planner/a", 1, 6),  # restarted: no hole
+               rec(keys.status("b", "x"), "x/y", 0, 7), rec(keys.status("b", "x"), "x/y", 9, 8)]
+    assert missing_publications(records) == [(d, "planner/a", 4, 2)]
