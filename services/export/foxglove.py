@@ -52,8 +52,9 @@ def raw_image(frame: np.ndarray, stamp_ns: int, frame_id: str) -> RawImage:
                     step=w * channels, data=np.ascontiguousarray(frame).tobytes())
 
 
-class _Channels:
-    """The export's channels, made on first use, all in one foxglove ``Context``."""
+class Channels:
+    """The channels of an export or a live server, made on first use, all in one foxglove
+    ``Context``."""
 
     def __init__(self, context: foxglove.Context):
         self.context = context
@@ -108,7 +109,7 @@ def export_foxglove(run: str | Path, out: str | Path, overwrite: bool = False,
         raise FileExistsError(f"{out} exists (give --overwrite to replace it)")
     counts: Counter = Counter()
     context = foxglove.Context()
-    channels = _Channels(context)
+    channels = Channels(context)
     writer = foxglove.open_mcap(str(out), allow_overwrite=overwrite, context=context)
     try:
         for rec in reader.records():
@@ -120,7 +121,7 @@ def export_foxglove(run: str | Path, out: str | Path, overwrite: bool = False,
             except (ContractError, f.RunFileError):
                 counts["rejected"] += 1
                 continue
-            _write(channels, rec, msg, counts, names)
+            write_message(channels, rec.key, rec.log_time_ns, msg, counts, names)
         meta = {k: v if isinstance(v, str) else json.dumps(v, sort_keys=True, default=str)
                 for k, v in reader.meta.items()}
         if meta:
@@ -130,9 +131,10 @@ def export_foxglove(run: str | Path, out: str | Path, overwrite: bool = False,
     return counts
 
 
-def _write(channels: _Channels, rec, msg: m.Message, counts: Counter, names) -> None:
-    name = topic(rec.key)
-    t = rec.log_time_ns
+def write_message(channels: Channels, key: str, t: int, msg: m.Message, counts: Counter,
+                  names: list[str] | None = None) -> None:
+    """Log ``msg`` of bus key ``key``, received at ``t`` (ns), on its Foxglove channels."""
+    name = topic(key)
     if isinstance(msg, m.RawSensing):
         frames = image_frames(msg)
         image_topics = []

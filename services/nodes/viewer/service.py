@@ -4,7 +4,9 @@
 default), ``spawn`` a native viewer (this environment's ``rerun`` binary), ``connect`` to a
 running one, ``serve`` a gRPC server and the web viewer on ``web_port`` (open ``web_url``);
 ``spawn`` and ``serve`` listen on ``bind`` only (loopback unless configured; ``processes``).
-Memory limits apply to the spawned viewer and the server."""
+Memory limits apply to the spawned viewer and the server. ``foxglove``: a live Foxglove
+WebSocket server on ``bind:foxglove_port`` with the topics of ``saguri export --to foxglove``
+(``services.export.live``), beside or instead of rerun."""
 
 from __future__ import annotations
 
@@ -27,7 +29,8 @@ from shared.limits import SECONDS
 from shared.recording.format import run_id
 
 log = logging.getLogger("saguri.viewer")
-Output = Literal["save", "spawn", "connect", "serve"]
+Output = Literal["save", "spawn", "connect", "serve", "foxglove"]
+RERUN_OUTPUTS = ("save", "spawn", "connect", "serve")
 OUTPUTS: tuple[str, ...] = get_args(Output)
 APP_ID = "saguri"
 
@@ -44,6 +47,7 @@ class ViewerSection:
     web_port: int = 9090  # "serve": the web viewer's HTTP port (its assets only; data is gRPC)
     memory_limit: str = "25%"  # the spawned viewer drops its oldest data beyond this
     server_memory_limit: str = "256MiB"  # the gRPC server's buffer for late viewers
+    foxglove_port: int = 8765  # "foxglove": the Foxglove WebSocket server's port
     # at most one image per camera entity per this period
     image_period_s: Annotated[float, SECONDS] = 0.5
 
@@ -83,7 +87,7 @@ def open_recording(vc: ViewerSection, run_id: str,
             sinks.append(rr.FileSink(str(path)))
         elif out == "connect":
             sinks.append(rr.GrpcSink(vc.url))
-        else:  # serve, spawn: a rerun process of ours, listening on viewer.bind only
+        elif out in ("serve", "spawn"):  # a rerun process of ours, on viewer.bind only
             argv = rerun_argv(out, vc.bind, vc.port, vc.web_port, vc.memory_limit,
                               vc.server_memory_limit)
             ports = [vc.port, vc.web_port] if out == "serve" else [vc.port]
@@ -119,7 +123,8 @@ class ViewerService(Service):
         if not vc.outputs:
             raise ConfigError(f"viewer.outputs: expected some of {', '.join(OUTPUTS)}, got []")
         for out, what in (("serve", "the viewer's gRPC server and web viewer"),
-                          ("spawn", "the spawned viewer's gRPC server")):
+                          ("spawn", "the spawned viewer's gRPC server"),
+                          ("foxglove", "the Foxglove WebSocket server")):
             if out in vc.outputs:
                 refuse_plain_listener(cfg.bus, "viewer.bind", what, vc.bind)
         _run_id(vc)
@@ -128,21 +133,36 @@ class ViewerService(Service):
         vc = self.cfg.viewer
         rid = _run_id(vc)
         self.servers: list = []
-        self.rec, self.path = open_recording(vc, rid, self.servers)
-        self.logger = LoopLogger(self.rec, vc.image_period_s)
+        self.rec = self.path = self.logger = self.foxglove = None
+        if "foxglove" in vc.outputs:
+            from services.export.live import FoxgloveLive
+
+            self.foxglove = FoxgloveLive(vc.bind, vc.foxglove_port)
+        if any(o in RERUN_OUTPUTS for o in vc.outputs):
+            self.rec, self.path = open_recording(vc, rid, self.servers)
+            self.logger = LoopLogger(self.rec, vc.image_period_s)
         self.subscribe(keys.robot_all(self.robot), codec.ANY_MESSAGE, self.on_message)
-        where = {"save": f"save {self.path}", "serve": f"serve {web_url(vc)}"}
+        where = {"save": f"save {self.path}", "serve": f"serve {web_url(vc)}",
+                 "foxglove": f"foxglove {self.foxglove.url if self.foxglove else ''}"}
         log.info("viewing robot %s -> %s", self.robot, ", ".join(where.get(o, o)
                                                                  for o in vc.outputs))
 
     def on_message(self, msg, key: str) -> None:
-        self.logger.log(msg, time.time_ns())
+        now = time.time_ns()
+        if self.logger is not None:
+            self.logger.log(msg, now)
+        if self.foxglove is not None:
+            self.foxglove.log(key, msg, now)
         self.counters["logged"] += 1
 
     def teardown(self) -> None:
         rec = getattr(self, "rec", None)
         if rec is not None:
             close_recording(rec)
+            self.rec = None
         for proc in getattr(self, "servers", []):
             stop_rerun(proc)
-            self.rec = None
+        self.servers = []
+        if getattr(self, "foxglove", None) is not None:
+            self.foxglove.stop()
+            self.foxglove = None
