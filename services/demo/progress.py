@@ -62,9 +62,10 @@ class EpisodeBar:
             except SaguriError:
                 continue  # the collector reports what it cannot decode
             if ev.event == "end":
-                self.bar.set_postfix_str(f"{ev.object_id}: {ev.reason}", refresh=False)
+                how = f"ABNORMAL {ev.abnormal}" if ev.abnormal else ev.reason
+                self.bar.set_postfix_str(f"{ev.object_id}: {how}", refresh=False)
                 self.bar.update(1)
-            else:
+            elif ev.event == "start":
                 self.bar.set_postfix_str(ev.object_id)
 
     def close(self) -> None:

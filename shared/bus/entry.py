@@ -16,6 +16,8 @@ def setup_logging() -> None:
     logging.basicConfig(level=level, stream=sys.stderr,
                         format="%(asctime)s.%(msecs)03d %(levelname)s %(name)s: %(message)s",
                         datefmt="%H:%M:%S")
+    if level != "DEBUG":  # other libraries' start-up chatter (PyOpenGL's missing accelerator)
+        logging.getLogger("OpenGL").setLevel(logging.WARNING)
     import zenoh
 
     zenoh.try_init_log_from_env()  # RUST_LOG=... shows zenoh's own logs (e.g. ACL denials)

@@ -206,3 +206,15 @@ def test_view_refuses_what_it_cannot_open(tmp_path):
         out = subprocess.run(saguri_argv("view", arg), capture_output=True, text=True,
                              timeout=60, cwd=REPO)
         assert out.returncode == 2 and text in out.stderr
+
+
+def test_view_without_a_display_says_to_use_web(tmp_path):
+    rrd = tmp_path / "run.rrd"
+    rrd.write_bytes(b"")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    out = subprocess.run(saguri_argv("view", str(rrd)), capture_output=True, text=True,
+                         timeout=60, cwd=REPO, env=env)
+    assert out.returncode == 2
+    assert out.stderr.strip() == ("saguri: error: no display here (neither DISPLAY nor "
+                                  "WAYLAND_DISPLAY is set) for rerun's native viewer: give "
+                                  "--web and open the address it prints")
