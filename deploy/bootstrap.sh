@@ -40,8 +40,13 @@ fi
 stamp="$venv/.saguri-installed"
 want=$(sha256sum "$root/pyproject.toml" | cut -d' ' -f1)
 if [ ! -f "$stamp" ] || [ "$(cat "$stamp")" != "$want" ]; then
-  echo "bootstrap: installing saguri and its dependencies into $venv" >&2
-  "$venv/bin/python" -m pip install -q --upgrade pip >&2
-  "$venv/bin/python" -m pip install -q -e "$root[test,bench]" >&2
+  log="$venv/pip-install.log"  # pip's and the build's warnings: shown only if it fails
+  echo "bootstrap: installing saguri and its dependencies into $venv (log: $log)" >&2
+  if ! { "$venv/bin/python" -m pip install -q --upgrade pip \
+         && "$venv/bin/python" -m pip install -q -e "$root[test,bench]"; } >"$log" 2>&1; then
+    tail -n 40 "$log" >&2
+    echo "bootstrap: installing into $venv failed (the whole log: $log)" >&2
+    exit 1
+  fi
   echo "$want" > "$stamp"
 fi
