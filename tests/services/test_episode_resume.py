@@ -99,17 +99,27 @@ def test_driver_resends_the_episode_to_a_service_that_came_back(driver):
                for a, b in zip(first, _sent(bus, "raw", m.RawSensing)[n_raw:], strict=True))
     s.tick()  # nothing new: no second resume
     assert len(_sent(bus, "episode", m.EpisodeEvent)) == 2
+    s.current.retry_at = 0.0  # no decision followed the resume in its time: again
+    s.tick()
+    assert [e.event for e in _sent(bus, "episode", m.EpisodeEvent)] == ["start", "resume",
+                                                                         "resume"]
+    assert len(_sent(bus, "raw", m.RawSensing)) == n_raw + 4
+    _decide(bus, s, 1, 2, "hit")  # a decision: no more resumes
+    assert s.current.retry_at is None and s.current.performed == {"look", "grasp", "hit"}
+    n_raw = len(_sent(bus, "raw", m.RawSensing))
     # The planner alone back: the episode state, no observations re-sent.
     tokens["planner"].undeclare()
     s.tick()
     tokens["planner"] = bus.token(keys.alive(ROBOT, "planner", "planner"))
     s.tick()
-    assert _sent(bus, "episode", m.EpisodeEvent)[-1].event == "resume"
-    assert len(_sent(bus, "raw", m.RawSensing)) == n_raw + 2
-    _decide(bus, s, 1, 2, None)  # the resumed episode ends by its decision: normal
+    resume = _sent(bus, "episode", m.EpisodeEvent)[-1]
+    assert (resume.event, resume.header.step, resume.performed) == ("resume", 2,
+                                                                     ["grasp", "hit"])
+    assert len(_sent(bus, "raw", m.RawSensing)) == n_raw
+    _decide(bus, s, 1, 3, None)  # the resumed episode ends by its decision: normal
     end = [e for e in _sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][0]
     assert (end.reason, end.abnormal, end.unobserved) == ("stop", "", [])
-    assert s.counters["resumes"] == 2 and s.counters["abnormal_episodes"] == 0
+    assert s.counters["resumes"] == 3 and s.counters["abnormal_episodes"] == 0
 
 
 def test_driver_marks_an_episode_that_timed_out_as_abnormal(driver):

@@ -14,7 +14,8 @@ appears, it re-sends what that state needs once every awaited service is present
 ``EpisodeEvent`` resume (the start's fields, the step and the actions performed so far), and,
 for features or inference, every ``RawSensing`` of the episode so far. The services treat a
 resume and repeated observations idempotently, so the episode goes on where it stopped instead
-of waiting out ``decision_timeout_s`` (which is re-armed).
+of waiting out ``decision_timeout_s`` (which is re-armed). A resume that no decision follows is
+sent again after ``RESUME_RETRY_S`` (doubling).
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ from shared.contract import messages as m
 from sim.worlds import action_seed, check_world, episode_seed, make_world
 
 log = logging.getLogger("saguri.simdriver")
+# A resume no decision followed is sent again after these seconds, doubling: right after a
+# router restart a session can hold back or miss it while its routes are re-declared.
+RESUME_RETRY_S = (1.0, 8.0)
 
 
 @dataclass
@@ -51,6 +55,9 @@ class CurrentEpisode:
     decided: list[str] = field(default_factory=list)  # the action of each step 1..step
     raws: list[m.RawSensing] = field(default_factory=list)  # every observation so far
     resumes: int = 0
+    retry_at: float | None = None  # resume again then, if no decision came since the last
+    retry_s: float = 0.0
+    rejoined: set[str] = field(default_factory=set)  # the services of the last resume
 
 
 class SimDriver(Service):
@@ -92,8 +99,12 @@ class SimDriver(Service):
         rejoined = self.watch.update()
         if self.done:
             return
-        if self.current is not None and rejoined and self.watch.ready():
-            self.resume(rejoined)
+        cur = self.current
+        if cur is not None and self.watch.ready():
+            if rejoined:
+                self.resume(rejoined)
+            elif cur.retry_at is not None and time.monotonic() >= cur.retry_at:
+                self.resume(cur.rejoined, again=True)
         if self.current is None:
             if self._ready():
                 self.start_next()
@@ -141,23 +152,32 @@ class SimDriver(Service):
         cur.raws.append(msg)
         self.publish(keys.raw(self.robot, action), msg)
 
-    def resume(self, rejoined: set[str]) -> None:
-        """Re-send what the (re)joined services need to go on with the current episode."""
+    def resume(self, rejoined: set[str], again: bool = False) -> None:
+        """Re-send what the (re)joined services need to go on with the current episode
+        (``again``: no decision followed the last resume)."""
         cur = self.current
         self.watch.synced()
         cur.resumes += 1
         self.counters["resumes"] += 1
-        again = {"features", "inference"} & rejoined
-        log.info("episode %d step %d: %s back; resuming (%s)", cur.episode, cur.step,
-                 ", ".join(sorted(rejoined)), f"{len(cur.raws)} observation(s) re-sent"
-                 if again else "episode state only")
+        if not again:  # (with the services of a resume still unanswered)
+            pending = cur.rejoined if cur.retry_at is not None else set()
+            cur.rejoined, cur.retry_s = set(rejoined) | pending, RESUME_RETRY_S[0]
+        else:
+            cur.rejoined |= rejoined
+            cur.retry_s = min(2 * cur.retry_s, RESUME_RETRY_S[1])
+        cur.retry_at = time.monotonic() + cur.retry_s
+        observations = {"features", "inference"} & cur.rejoined
+        log.info("episode %d step %d: %s%s; resuming (%s)", cur.episode, cur.step,
+                 ", ".join(sorted(cur.rejoined)), " back" if not again else
+                 ": no decision since the last resume", f"{len(cur.raws)} observation(s) "
+                 "re-sent" if observations else "episode state only")
         ev = cur.start
         self.publish(keys.episode(self.robot), m.EpisodeEvent(
             header=self.header(cur.episode, cur.step), event="resume",
             object_id=ev.object_id, seed=ev.seed, world=ev.world, label=ev.label,
             action_modality=ev.action_modality, action_duration=ev.action_duration,
             initial=ev.initial, performed=list(cur.decided)))
-        if again:
+        if observations:
             for raw in cur.raws:
                 raw.header = self.header(cur.episode, raw.header.step)
                 self.publish(keys.raw(self.robot, raw.action), raw)
@@ -194,7 +214,7 @@ class SimDriver(Service):
         if cur is None or h.episode != cur.episode or h.step != cur.step + 1:
             self.counters["stale_decisions"] += 1  # another planner instance, or an old one
             return
-        cur.step = h.step
+        cur.step, cur.retry_at = h.step, None
         if msg.action is None:
             self.end_episode(msg.reason or "stop")
             return
