@@ -216,9 +216,15 @@ def test_planner_joining_at_a_resume_decides_as_the_uninterrupted_one(model_dir,
     _drain(ref)
     (d1,) = _sent(ref_bus, "decision", m.Decision)
     assert d1.action == "grasp", "the test's bags make grasp the first choice"
+    # A resume still at step 0: the sim driver never got d1, which is sent again.
+    ref_bus.publish(keys.episode(ROBOT), encode(_event("resume", 0)))
+    _drain(ref)
+    (_, d1_again) = _sent(ref_bus, "decision", m.Decision)
+    assert (d1_again.header.step, d1_again.action) == (1, "grasp")
+    assert d1_again.gains == d1.gains and ref.counters["decisions_resent"] == 1
     ref_bus.publish(keys.belief(ROBOT), encode(b1))
     _drain(ref)
-    d2 = _sent(ref_bus, "decision", m.Decision)[1]
+    d2 = _sent(ref_bus, "decision", m.Decision)[2]
 
     new = _service(PlannerService, agent_sets(model_dir, exp1_dir), bus)
     for msg, key in ((_event("resume", 1, ["grasp"]), keys.episode(ROBOT)),
@@ -227,8 +233,10 @@ def test_planner_joining_at_a_resume_decides_as_the_uninterrupted_one(model_dir,
                      (b1, keys.belief(ROBOT))):
         bus.publish(key, encode(msg))
     _drain(new)
-    (got,) = _sent(bus, "decision", m.Decision)  # b0 is stale, b1 decided once
-    assert (got.header.step, got.action) == (2, d2.action)
+    # b0 is stale, b1 decided once; the repeated resume (still step 1) gets it again
+    got, again = _sent(bus, "decision", m.Decision)
+    assert (got.header.step, got.action) == (2, d2.action) and new.counters["decisions"] == 1
+    assert (again.header.step, again.action, again.gains) == (2, got.action, got.gains)
     assert {a: g.value for a, g in got.gains.items()} == {a: g.value for a, g in d2.gains.items()}
 
 

@@ -61,6 +61,8 @@ class LiveEpisode:
 
     def __init__(self, params, event: m.EpisodeEvent, settings: PlannerSettings):
         self.agent = EpisodeAgent.of_event(params, settings, event)
+        self.last: m.Decision | None = None  # the last decision published (sent again if a
+        # resume shows the sim driver never got it)
 
     def replay(self, performed: list[str]) -> None:
         """The actions of steps 1..n were performed (an episode joined at a resume). Greedy,

@@ -102,8 +102,14 @@ class PlannerService(Service):
         if ev.event == "end":
             self.episodes.pop(e, None)
             return
-        if e in self.episodes:
-            return  # a repeated start, or a resume for another service: the agent goes on
+        live = self.episodes.get(e)
+        if live is not None:  # a repeated start, or a resume for another service: the agent
+            # goes on; if the sim driver is still a step behind, our decision was lost
+            if ev.event == "resume" and live.last is not None and (
+                    live.last.header.step == ev.header.step + 1):
+                self.counters["decisions_resent"] += 1
+                self.publish(keys.decision(self.robot), live.last)
+            return
         self._set_actions(ev.action_modality, ev.action_duration)
         live = LiveEpisode(self.params, ev, self.settings)
         if ev.event == "resume":  # joined mid-episode: the steps taken so far
@@ -130,11 +136,12 @@ class PlannerService(Service):
             return
         d, ms = out
         self.counters["decisions"] += 1
-        self.publish(keys.decision(self.robot), m.Decision(
+        live.last = m.Decision(
             header=self.header(e, d.step), action=d.action, policy=self.settings.policy,
             gains=gains_by_action(d), remaining=gain(d.remaining), n_evals=d.n_ig_evaluations,
             compute_ms=ms, model_id=self.model_id, reason=d.stopped,
-            category=self.categories[int(msg.belief.posterior.argmax())]))
+            category=self.categories[int(msg.belief.posterior.argmax())])
+        self.publish(keys.decision(self.robot), live.last)
 
     def on_plan(self, q: m.PlanQuery) -> m.PlanReply:
         if q.model_id is not None and q.model_id != self.model_id:

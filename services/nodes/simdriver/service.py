@@ -181,7 +181,8 @@ class SimDriver(Service):
             for raw in cur.raws:
                 raw.header = self.header(cur.episode, raw.header.step)
                 self.publish(keys.raw(self.robot, raw.action), raw)
-        self._arm()
+        if not again:  # the services are back: the decision has its time again (once)
+            self._arm()
 
     def end_episode(self, reason: str, abnormal: str = "", start_next: bool = True) -> None:
         """End the current episode; ``abnormal`` (``m.ABNORMAL_ENDS``) when no decision
