@@ -172,7 +172,10 @@ def losses(sent: list[tuple[float, int, int, int]], t_up: float, t_kill: float,
         "latency_ms": {"median": round(1e3 * lats[len(lats) // 2], 1) if lats else None,
                        "max": round(1e3 * latency, 1)},
         "within_open_chunk": not holes and open_bytes <= chunk_bytes
-        and open_age <= flush_s + TICK_S + latency}
+        and open_age <= flush_s + TICK_S + latency,
+        # stricter: as if every lost message had reached the recorder (none on its way)
+        "all_lost_within_open_chunk": not holes and sum(x[2] for x in lost) <= chunk_bytes
+        and (t_kill - min(x[0] for x in lost) if lost else 0.0) <= flush_s + TICK_S}
 
 
 def recorder_kills(args, procs, endpoint: str, tmp: Path) -> dict:
@@ -210,6 +213,7 @@ def recorder_kills(args, procs, endpoint: str, tmp: Path) -> dict:
         "overwritten": sum(not x["untouched"] for x in rounds),
         "two_segments": sum(x["segments"] == [(0, False), (1, True)] for x in rounds),
         "within_open_chunk": sum(x["within_open_chunk"] for x in rounds),
+        "all_lost_within_open_chunk": sum(x["all_lost_within_open_chunk"] for x in rounds),
         "holes": sum(x["holes"] for x in rounds),
         "lost_median": statistics.median(lost) if lost else 0, "lost_max": max(lost, default=0),
         "lost_bytes_max": max((x["lost_bytes"] for x in rounds), default=0),
@@ -257,7 +261,8 @@ def print_kills(k: dict) -> None:
           f"{k['open_chunk_bytes_max']} B (chunk {k['chunk_bytes']} B), opened "
           f"{k['open_chunk_age_s_max']} s before the kill (flush_s {k['flush_s']} + tick "
           f"{TICK_S} + latency); still on the way: max {k['in_flight_max']} (delivery "
-          f"latency max {k['latency_ms_max']} ms)")
+          f"latency max {k['latency_ms_max']} ms); counting every lost message as in the "
+          f"open chunk: {k['all_lost_within_open_chunk']}/{k['kills']} within it")
 
 
 def run_kills(args) -> dict:

@@ -75,6 +75,9 @@ def test_recorder_kill_losses_are_checked_against_the_open_chunk():
     slow = kept | {3: 0.02}  # one message took 20 ms: the last two may still be on the way
     y = losses(sent, 0.0, t_kill, slow, 8192, 0.2)
     assert (y["open_chunk"], y["in_flight"], y["open_chunk_bytes"]) == (3, 2, 3000)
+    assert x["all_lost_within_open_chunk"] and y["all_lost_within_open_chunk"]
+    tight = losses(sent, 0.0, t_kill, slow, 4096, 0.2)  # 3 KB fit, all 5 KB do not
+    assert tight["within_open_chunk"] and not tight["all_lost_within_open_chunk"]
     hole = {k: v for k, v in kept.items() if k != 7}
     assert losses(sent, 0.0, t_kill, hole, 8192, 0.2)["holes"] == 1
     assert not losses(sent, 0.0, t_kill, hole, 8192, 0.2)["within_open_chunk"]
