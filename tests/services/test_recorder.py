@@ -162,3 +162,26 @@ def test_killed_and_restarted_recorder_loses_at_most_its_open_chunk(
             assert kept_of_key == payloads[:len(kept_of_key)]
     out = recover_run(path)
     assert plain_rows(out.out, True) == plain_rows(out.out, False) == rows(records)
+
+
+def test_a_recorder_killed_after_the_bus_delivered_keeps_all_but_its_open_chunk(
+        router, start_process, tmp_path):
+    """Only size closes a chunk (flush_s is an hour): what the recorder said it recorded is
+    on disk at the kill, but for the open chunk."""
+    path, chunk_kb, n = tmp_path / "killed.mcap", 8, 300
+    key = keys.features(ROBOT, "v")
+    with ZenohBus.open(bus_config(router)) as bus:
+        proc = start_recorder(start_process, router, path, f"recorder.chunk_kb={chunk_kb}",
+                              "recorder.flush_s=3600", "bus.heartbeat_s=0.2", bus=bus)
+        msg, sent = samples(robot=ROBOT)["Features"], []
+        for seq in range(n):
+            msg.header.seq = seq
+            sent.append(encode(msg))
+            bus.publish(key, sent[-1])
+        wait_until_recorded(bus, n)  # the bus delivered every one of them
+        proc.popen.send_signal(signal.SIGKILL)
+        proc.popen.wait(10)
+    records, reader = read_run(path)
+    kept = [r.payload for r in records if r.key == key]
+    assert kept == sent[:len(kept)] and reader.truncated  # a prefix, in order, unfinished
+    assert len(kept) > 0 and sum(map(len, sent[len(kept):])) <= chunk_kb * 1024
