@@ -85,7 +85,19 @@ def check_listeners(bus: BusConfig, endpoints: list[str], key: str = "bus.listen
         refuse_plain_listener(bus, key, f"{endpoint} ({protocol}, no TLS)", host)
 
 
+ENDPOINT = re.compile(r"[a-z][a-z0-9-]*/[^/\s].*")  # <protocol>/<address>[?...][#...]
+
+
+def _check_endpoints(key: str, endpoints: list[str]) -> None:
+    for e in endpoints:
+        if not isinstance(e, str) or not ENDPOINT.fullmatch(e):
+            raise ConfigError(f"{key}: {e!r} is not a zenoh endpoint (<protocol>/<address>, "
+                              "e.g. tcp/127.0.0.1:7447 or tls/robot-host:7448)")
+
+
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
+    _check_endpoints("bus.connect", bus.connect)
+    _check_endpoints("bus.listen", bus.listen)
     if bus.mode not in MODES:
         raise ConfigError(f"bus.mode: expected client or router (never peer: a peer listens "
                           f"on every interface, unauthenticated), got {bus.mode!r}")

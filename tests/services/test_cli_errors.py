@@ -60,6 +60,8 @@ def one_error_line(err: str) -> str:
       "insecure_listen"]),
     (["run", "viewer", "--set", 'viewer.outputs=["spawn"]', "--set", 'viewer.bind="0.0.0.0"'],
      ["viewer.bind: the spawned viewer's gRPC server would listen unencrypted"]),
+    (["ls", "--connect", "foo"], ["bus.connect: 'foo' is not a zenoh endpoint (<protocol>/"]),
+    (["router", "--listen", "127.0.0.1:7447"], ["bus.listen: '127.0.0.1:7447' is not a zenoh"]),
     (["run", "simdriver", "--set", 'world.split="novel"'],
      ["world.split: dataset splits are training, test; got 'novel'"]),
 ])
