@@ -1,6 +1,6 @@
-"""Episodes under service faults, on a real router with every service a process: inference
-SIGKILLed mid-episode and started again, the episode resumes and completes with all its
-observations and the decisions of run_episode, not marked abnormal; inference that never comes
+"""Episodes under service faults, on a real router with every service a process: inference, or
+the router, SIGKILLed mid-episode and started again, the episode resumes and completes with all
+its observations and the decisions of run_episode, not marked abnormal; inference that never comes
 back, the episode ends abnormally (timeout) and the recording, `saguri info`, offline replay's
 report and the demo's table say so."""
 
@@ -85,8 +85,16 @@ def stack(tmp_path, start_router):
     made = []
 
     def make(sets):
-        endpoint, _ = start_router()
+        endpoint, router = start_router()
         s = Stack(tmp_path, endpoint, sets)
+        s.router = router
+
+        def restart_router():  # SIGKILLed, and started again on its port
+            s.router.popen.send_signal(signal.SIGKILL)
+            s.router.popen.wait(10)
+            s.router = start_router(int(endpoint.rsplit(":", 1)[1]))[1]
+
+        s.restart_router = restart_router
         made.append(s)
         return s
 
@@ -95,7 +103,11 @@ def stack(tmp_path, start_router):
         s.close()
 
 
-def test_inference_killed_mid_episode_resumes_and_completes(stack, model_dir, exp1_dir):
+@pytest.mark.parametrize("fault", ["inference", "router"])
+def test_a_fault_mid_episode_is_resumed_and_the_episode_completes(stack, model_dir, exp1_dir,
+                                                                  fault):
+    """inference SIGKILLed and started again, or the router SIGKILLed and started again on
+    its port, right after episode 1 started."""
     ref = reference_decisions(model_dir, exp1_dir, OBJECTS, seed=5)
     assert len(ref[0]["actions"]) >= 2, "episode 1 must need inference after its start"
     s = stack(agent_sets(model_dir, exp1_dir, OBJECTS, seed=5) + [
@@ -105,9 +117,12 @@ def test_inference_killed_mid_episode_resumes_and_completes(stack, model_dir, ex
         s.start(name)
     token = s.bus.token(keys.alive(ROBOT, "observer", "test"))
     try:
-        s.next_event("start")  # episode 1 runs: inference dies under it
-        s.kill("inference")
-        s.start("inference")
+        s.next_event("start")  # episode 1 runs: the fault falls under it
+        if fault == "router":
+            s.restart_router()
+        else:
+            s.kill("inference")
+            s.start("inference")
         resume = s.next_event("resume")
         ends = [s.next_event("end"), s.next_event("end")]
     finally:
