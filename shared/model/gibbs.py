@@ -53,8 +53,13 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
     Within a run of tokens of one (object, word), p holds the exact conditional of the counts
     minus one token of category `kd` (the one the previous token joined): when the next token
     is in kd too, its conditional is the very same and nothing is recomputed; when it stays,
-    no count changes either."""
+    no count changes either. The object factor n_jk + lam beta_k of the current object is kept
+    per position in `act` (`obj_f`, rebuilt when the object or the live categories change,
+    updated at every move), so a new word recomputes only the word factor, in the same loop
+    as the cumulative sum."""
     kc = beta.size
+    obj_f = np.empty(kc)
+    fj = -1  # obj_f and pos hold object fj's factors for the current act (-1: stale)
     pj = -1
     pw = -1
     kd = -1
@@ -66,32 +71,45 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
         held = dirty >= 0 and k == kd and j == pj and w == pw  # counts still include token i
         if not held:
             _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+            if fj == j:
+                obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
             if n_k[k] == 0:
                 nact = kill_slot(k, act, nact, beta, beta_u)
                 dirty = -1
+                fj = -1
             if dirty < 0 or j != pj or w != pw:
+                if fj != j:
+                    for a in range(nact):
+                        kk = act[a]
+                        pos[kk] = a
+                        obj_f[a] = n_jk[j, kk] + lam * beta[kk]
+                    fj = j
+                acc = 0.0
                 for a in range(nact):
                     kk = act[a]
-                    pos[kk] = a
-                    p[a] = (n_jk[j, kk] + lam * beta[kk]) * (n_wk[w, kk] + am) * inv[m, kk]
+                    pa = obj_f[a] * (n_wk[w, kk] + am) * inv[m, kk]
+                    p[a] = pa
+                    acc += pa
+                    cum[a] = acc
                 p[nact] = lam * beta_u[0] / vsz[m] if nact < kc else 0.0
-                dirty = 0
+                cum[nact] = acc + p[nact]
+                dirty = nact + 1
                 pj = j
                 pw = w
             else:
                 if kd >= 0:
                     a = pos[kd]
-                    p[a] = (n_jk[j, kd] + lam * beta[kd]) * (n_wk[w, kd] + am) * inv[m, kd]
+                    p[a] = obj_f[a] * (n_wk[w, kd] + am) * inv[m, kd]
                     dirty = min(dirty, a)
                 a = pos[k]
-                p[a] = (n_jk[j, k] + lam * beta[k]) * (n_wk[w, k] + am) * inv[m, k]
+                p[a] = obj_f[a] * (n_wk[w, k] + am) * inv[m, k]
                 dirty = min(dirty, a)
-            n = nact + 1
-            acc = cum[dirty - 1] if dirty > 0 else 0.0
-            for a in range(dirty, n):
-                acc += p[a]
-                cum[a] = acc
-            dirty = n
+                n = nact + 1
+                acc = cum[dirty - 1] if dirty > 0 else 0.0
+                for a in range(dirty, n):
+                    acc += p[a]
+                    cum[a] = acc
+                dirty = n
         n = nact + 1
         s, x = step(s)
         u = x * cum[n - 1]
@@ -110,11 +128,14 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
             k = new_slot(n_k, act, nact, beta, beta_u, gamma)
             nact += 1
             dirty = -1
+            fj = -1
         elif held:
             if act[a] != k:
                 _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+                obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
                 k = act[a]
                 _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+                obj_f[a] = n_jk[j, k] + lam * beta[k]
             z[i] = k
             kd = k
             continue
@@ -122,6 +143,8 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
             k = act[a]
         z[i] = k
         _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+        if fj == j:
+            obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
         kd = k
     rs[0] = s
     return nact

@@ -67,6 +67,11 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
     n_mod = vsz.size
     cnt_m = np.zeros(n_mod, np.int64)
     used = np.empty(kc, np.int64)
+    # lgamma(lam b + n) - lgamma(lam b) of each slot's last (b, n): most blocks are whole
+    # objects of one size, and beta changes only where a category opens or closes
+    g_beta = np.full(kc, -1.0)
+    g_n = np.zeros(kc, np.int64)
+    g_ratio = np.empty(kc)
     for j in range(obj_start.size - 1):
         nu = 0
         for a in range(nact):
@@ -135,8 +140,13 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             # is that auxiliary draw (Neal's algorithm 8) and no other new one is offered.
             alone = n_k[k] == 0
             for c in range(nc):
-                lb = lam * beta[cand[c]]
-                lp[c] = math.lgamma(lb + n_blk) - math.lgamma(lb) + ll[c]
+                kk = cand[c]
+                if g_beta[kk] != beta[kk] or g_n[kk] != n_blk:
+                    lb = lam * beta[kk]
+                    g_beta[kk] = beta[kk]
+                    g_n[kk] = n_blk
+                    g_ratio[kk] = math.lgamma(lb + n_blk) - math.lgamma(lb)
+                lp[c] = g_ratio[kk] + ll[c]
                 if alone and cand[c] == k:
                     lp[c] += math.log((beta[k] + beta_u[0]) / beta[k])
             fresh = -1
