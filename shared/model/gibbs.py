@@ -30,6 +30,7 @@ from shared.model.gibbs_moves import (
     kill_slot,
     lgamma_tables,
     new_slot,
+    object_words,
     sample_beta,
 )
 from shared.model.jit import njit
@@ -213,6 +214,7 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
     words = np.empty(vtot, np.int64)
     n_per_obj = obj_start[1:] - obj_start[:-1]
     blk = np.empty(max(n_per_obj.max(), 1), np.int64)
+    obj_words = object_words(obj_start, tok_w, tok_mod, n_mod, vtot)
     trace = np.full(n_iter, -np.inf)
     states = np.empty((n_iter if record else 0, z.size), np.int64)
     mains = np.zeros((n_iter, n_obj), np.int64)
@@ -226,7 +228,7 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
         if use_blocks:
             nact = block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k,
                                inv, act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow,
-                               lgd, drow, lp, ll_buf, cand, cnt, words, blk, rs)
+                               lgd, drow, lp, ll_buf, cand, cnt, words, blk, rs, obj_words)
         m_tot = sample_beta(n_jk, act, nact, beta, beta_u, lam, gamma, rs)
         if resample:
             gamma = resample_gamma(gamma, nact, m_tot, prior[0], prior[1])

@@ -57,12 +57,14 @@ def kill_slot(k, act, nact, beta, beta_u):
 @njit(cache=True)
 def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, inv,
                 act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow, lgd, drow,
-                lp, ll, cand, cnt, words, blk, rs):
+                lp, ll, cand, cnt, words, blk, rs, obj_words):
     """Relabel all of object j's features of category k at once (the CRF dish step for the
     union of j's tables serving k): among k, the live categories j does not use, and a new
     one, with weight Γ(lam β + n)/Γ(lam β) times the Dirichlet-multinomial of the block (for a
     new category, times U / β: see below). Each object's blocks are visited in a random order.
-    `lgw[wrow[m], n]` = lgamma(n + alpha_m), `lgd[drow[m], n]` = lgamma(n + V_m alpha_m)."""
+    `lgw[wrow[m], n]` = lgamma(n + alpha_m), `lgd[drow[m], n]` = lgamma(n + V_m alpha_m).
+    `obj_words`: ``object_words``'s word counts of whole objects, for blocks that are one."""
+    ow, oc, ostart, om = obj_words
     kc = beta.size
     n_mod = vsz.size
     cnt_m = np.zeros(n_mod, np.int64)
@@ -86,19 +88,28 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
         for u in range(nu):
             k = used[u]
             n_blk = n_jk[j, k]
+            whole = n_blk == obj_start[j + 1] - obj_start[j]
             n_words = 0
             n_tok = 0
-            cnt_m[:] = 0
-            for i in range(obj_start[j], obj_start[j + 1]):
-                if z[i] == k:
-                    w = tok_w[i]
-                    if cnt[w] == 0:
-                        words[n_words] = w
-                        n_words += 1
-                    cnt[w] += 1
-                    cnt_m[tok_mod[i]] += 1
-                    blk[n_tok] = i
-                    n_tok += 1
+            if whole:  # the same words, counts and order as the scan below would give
+                for t in range(ostart[j], ostart[j + 1]):
+                    words[n_words] = ow[t]
+                    cnt[ow[t]] = oc[t]
+                    n_words += 1
+                for m in range(n_mod):
+                    cnt_m[m] = om[j, m]
+            else:
+                cnt_m[:] = 0
+                for i in range(obj_start[j], obj_start[j + 1]):
+                    if z[i] == k:
+                        w = tok_w[i]
+                        if cnt[w] == 0:
+                            words[n_words] = w
+                            n_words += 1
+                        cnt[w] += 1
+                        cnt_m[tok_mod[i]] += 1
+                        blk[n_tok] = i
+                        n_tok += 1
             # take the block out
             n_jk[j, k] -= n_blk
             n_k[k] -= n_blk
@@ -167,7 +178,9 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             else:
                 kk = cand[c]
             # put it back, in category kk
-            if kk != k:
+            if kk != k and whole:
+                z[obj_start[j]:obj_start[j + 1]] = kk
+            elif kk != k:
                 for t in range(n_tok):
                     z[blk[t]] = kk
             n_jk[j, kk] += n_blk
@@ -182,6 +195,33 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             if kk != k and n_k[k] == 0:
                 nact = kill_slot(k, act, nact, beta, beta_u)
     return nact
+
+
+@njit(cache=True)
+def object_words(obj_start, tok_w, tok_mod, n_mod, n_words):
+    """Each object's distinct words in order of first occurrence with their counts, and its
+    features per modality: (words, counts, start (objects + 1), per_modality (objects, n_mod));
+    object j's are words[start[j]:start[j + 1]]."""
+    n_obj = obj_start.size - 1
+    cnt = np.zeros(n_words, np.int64)
+    ow = np.empty(tok_w.size, np.int64)
+    oc = np.empty(tok_w.size, np.int64)
+    ostart = np.zeros(n_obj + 1, np.int64)
+    om = np.zeros((n_obj, n_mod), np.int64)
+    nw = 0
+    for j in range(n_obj):
+        for i in range(obj_start[j], obj_start[j + 1]):
+            w = tok_w[i]
+            if cnt[w] == 0:
+                ow[nw] = w
+                nw += 1
+            cnt[w] += 1
+            om[j, tok_mod[i]] += 1
+        for t in range(ostart[j], nw):
+            oc[t] = cnt[ow[t]]
+            cnt[ow[t]] = 0
+        ostart[j + 1] = nw
+    return ow, oc, ostart, om
 
 
 @njit(cache=True)
