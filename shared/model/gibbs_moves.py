@@ -69,6 +69,9 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
     n_mod = vsz.size
     cnt_m = np.zeros(n_mod, np.int64)
     used = np.empty(kc, np.int64)
+    b_of = np.empty(kc, np.int64)  # slot -> its block's index in `used`
+    b_start = np.empty(kc + 1, np.int64)
+    b_fill = np.empty(kc, np.int64)
     # lgamma(lam b + n) - lgamma(lam b) of each slot's last (b, n): most blocks are whole
     # objects of one size, and beta changes only where a category opens or closes
     g_beta = np.full(kc, -1.0)
@@ -77,20 +80,31 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
     for j in range(obj_start.size - 1):
         nu = 0
         for a in range(nact):
-            if n_jk[j, act[a]] > 0:
-                used[nu] = act[a]
-                nu += 1
+            used[nu] = act[a]
+            nu += n_jk[j, act[a]] > 0
         # a uniformly random order of j's blocks: the slot order in `act` follows the labels,
         # which the moves change, and such a scan would not leave the posterior invariant
         for u in range(nu - 1, 0, -1):
             i = min(int(uniform(rs) * (u + 1)), u)
             used[u], used[i] = used[i], used[u]
+        if nu > 1:
+            # each block's features in feature order, in one pass over the object (a move
+            # takes a block to a category the object does not use: the later blocks keep
+            # the features they had when the object's turn began)
+            b_start[0] = 0
+            for u in range(nu):
+                b_of[used[u]] = u
+                b_fill[u] = b_start[u]
+                b_start[u + 1] = b_start[u] + n_jk[j, used[u]]
+            for i in range(obj_start[j], obj_start[j + 1]):
+                b = b_of[z[i]]
+                blk[b_fill[b]] = i
+                b_fill[b] += 1
         for u in range(nu):
             k = used[u]
             n_blk = n_jk[j, k]
             whole = n_blk == obj_start[j + 1] - obj_start[j]
             n_words = 0
-            n_tok = 0
             if whole:  # the same words, counts and order as the scan below would give
                 for t in range(ostart[j], ostart[j + 1]):
                     words[n_words] = ow[t]
@@ -100,16 +114,14 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
                     cnt_m[m] = om[j, m]
             else:
                 cnt_m[:] = 0
-                for i in range(obj_start[j], obj_start[j + 1]):
-                    if z[i] == k:
-                        w = tok_w[i]
-                        if cnt[w] == 0:
-                            words[n_words] = w
-                            n_words += 1
-                        cnt[w] += 1
-                        cnt_m[tok_mod[i]] += 1
-                        blk[n_tok] = i
-                        n_tok += 1
+                for t in range(b_start[u], b_start[u + 1]):
+                    i = blk[t]
+                    w = tok_w[i]
+                    if cnt[w] == 0:
+                        words[n_words] = w
+                        n_words += 1
+                    cnt[w] += 1
+                    cnt_m[tok_mod[i]] += 1
             # take the block out
             n_jk[j, k] -= n_blk
             n_k[k] -= n_blk
@@ -122,10 +134,9 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             nc = 0
             for a in range(nact):
                 kk = act[a]
-                if kk == k or n_jk[j, kk] == 0:
-                    cand[nc] = kk
-                    ll[nc] = 0.0
-                    nc += 1
+                cand[nc] = kk
+                ll[nc] = 0.0
+                nc += kk == k or n_jk[j, kk] == 0
             fll = 0.0
             for t in range(n_words):
                 w = words[t]
@@ -181,7 +192,7 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             if kk != k and whole:
                 z[obj_start[j]:obj_start[j + 1]] = kk
             elif kk != k:
-                for t in range(n_tok):
+                for t in range(b_start[u], b_start[u + 1]):
                     z[blk[t]] = kk
             n_jk[j, kk] += n_blk
             n_k[kk] += n_blk
