@@ -95,7 +95,8 @@ def _text(msg: m.Message) -> tuple[str, str] | None:
                             f"IG {gains or '-'}")
     if isinstance(msg, m.EpisodeEvent):
         return "episode", (f"episode {h.episode} {msg.event}: {msg.object_id}"
-                           + (f" ({msg.reason})" if msg.reason else ""))
+                           + (f" ({msg.reason})" if msg.reason else "")
+                           + (f" ABNORMAL {msg.abnormal}" if msg.abnormal else ""))
     return None
 
 
