@@ -253,3 +253,44 @@ def test_episode_event_refuses_inconsistent_marks(fields, field):
         m.EpisodeEvent(header=m.header(ROBOT, "simdriver/x", 1, 1), object_id="o", seed=1,
                        world="w", action_modality=AM, **fields)
     assert e.value.field == field
+
+
+def test_demo_table_lists_an_abnormal_episode_without_a_belief(capsys):
+    """An episode whose inference never answered has no belief: the demo still lists it, as
+    abnormal, with the action no decision used; a normal one beside it is scored."""
+    from services.demo.view import Collector, print_report, rows
+
+    bus = MemoryBus()
+    demo = Collector(bus, ROBOT)
+    meta = {"model_id": "m", "world": "w", "n_categories": 2, "training_ari": 1.0,
+            "category_groups": {"0": 1, "1": 2}, "group_names": {"1": "cups", "2": "balls"}}
+
+    def ev(e, what, **kw):
+        return m.EpisodeEvent(header=m.header(ROBOT, "simdriver/x", e, kw.pop("step", 0)),
+                              event=what, object_id=f"o{e}", seed=e, world="w", label=1,
+                              initial=["look"], **kw)
+
+    belief = m.BeliefMsg(header=m.header(ROBOT, "inference/x", 1, 0), model_id="m",
+                         belief=m.BeliefState(observed=["v"], posterior=np.array([.7, .2, .1]),
+                                              particles=np.full((2, 3), 1 / 3)))
+    stop = m.Decision(header=m.header(ROBOT, "planner/x", 1, 1), action=None, policy="greedy",
+                      gains={}, remaining=m.Gain(0.0, 0.0), n_evals=0, compute_ms=2.0,
+                      reason="threshold")
+    for key, msg in ((keys.episode(ROBOT), ev(1, "start")), (keys.belief(ROBOT), belief),
+                     (keys.decision(ROBOT), stop), (keys.decision(ROBOT), stop),
+                     (keys.episode(ROBOT), ev(1, "end", step=1, reason="threshold")),
+                     (keys.episode(ROBOT), ev(2, "start")),
+                     (keys.episode(ROBOT), ev(2, "end", reason="timeout", abnormal="timeout",
+                                              unobserved=["look"]))):
+        bus.publish(key, encode(msg))
+    demo.wait(0)
+    assert demo.abnormal() == [(2, "timeout")]
+    table = rows(demo, meta)
+    assert [(r["object"], r["abnormal"], r["correct"], r["top2"] != []) for r in table] == [
+        ("o1", "", True, True), ("o2", "timeout", False, False)]
+    assert table[0]["decision_ms"] == [2.0]  # the duplicated stop decision counted once
+    print_report(demo, meta, {})
+    out = capsys.readouterr().out
+    assert "ABN: episode 2 (o2) ended abnormally: timeout; no decision used the observation " \
+           "of look" in out
+    assert "accuracy 0.50 (1/2)" in out
