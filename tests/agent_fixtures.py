@@ -169,3 +169,12 @@ class launch_agent:
 
     def __exit__(self, *exc) -> None:
         self.launcher.stop()
+
+
+def decision(robot: str, episode: int, step: int, action: str | None, **kw):
+    """A planner's decision for (episode, step), as a sim driver receives it."""
+    from shared.contract import messages as m
+
+    return m.Decision(header=m.header(robot, "planner/x", episode, step), action=action,
+                      policy="greedy", gains={}, remaining=m.Gain(0.0, 0.0), n_evals=0,
+                      compute_ms=kw.pop("compute_ms", 0.0), **kw)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from agent_fixtures import agent_sets
+from agent_fixtures import agent_sets, decision
 
 from services.nodes.inference.service import InferenceService
 from services.nodes.planner.service import PlannerService
@@ -70,9 +70,7 @@ def driver(model_dir, exp1_dir):
 
 
 def _decide(bus, s, episode, step, action):
-    bus.publish(keys.decision(ROBOT), encode(m.Decision(
-        header=m.header(ROBOT, "planner/x", episode, step), action=action, policy="greedy",
-        gains={}, remaining=m.Gain(0.0, 0.0), n_evals=0, compute_ms=0.0)))
+    bus.publish(keys.decision(ROBOT), encode(decision(ROBOT, episode, step, action)))
     _drain(s)
 
 
@@ -273,9 +271,7 @@ def test_demo_table_lists_an_abnormal_episode_without_a_belief(capsys):
     belief = m.BeliefMsg(header=m.header(ROBOT, "inference/x", 1, 0), model_id="m",
                          belief=m.BeliefState(observed=["v"], posterior=np.array([.7, .2, .1]),
                                               particles=np.full((2, 3), 1 / 3)))
-    stop = m.Decision(header=m.header(ROBOT, "planner/x", 1, 1), action=None, policy="greedy",
-                      gains={}, remaining=m.Gain(0.0, 0.0), n_evals=0, compute_ms=2.0,
-                      reason="threshold")
+    stop = decision(ROBOT, 1, 1, None, compute_ms=2.0, reason="threshold")
     for key, msg in ((keys.episode(ROBOT), ev(1, "start")), (keys.belief(ROBOT), belief),
                      (keys.decision(ROBOT), stop), (keys.decision(ROBOT), stop),
                      (keys.episode(ROBOT), ev(1, "end", step=1, reason="threshold")),

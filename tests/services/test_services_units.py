@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from agent_fixtures import agent_sets
+from agent_fixtures import agent_sets, decision
 
 from services.nodes.features.service import FeatureService
 from services.nodes.inference.service import InferenceService
@@ -123,9 +123,7 @@ def driver(model_dir, exp1_dir):
 
 
 def _decide(bus, s, episode, step, action):
-    bus.publish(keys.decision(ROBOT), encode(m.Decision(
-        header=m.header(ROBOT, "planner/x", episode, step), action=action, policy="greedy",
-        gains={}, remaining=m.Gain(0.0, 0.0), n_evals=0, compute_ms=0.0)))
+    bus.publish(keys.decision(ROBOT), encode(decision(ROBOT, episode, step, action)))
     _drain(s)
 
 
