@@ -72,3 +72,21 @@ def test_no_payload_raises_out_of_the_delivery_thread(tmp_path):
     rec.teardown()
     records, _ = read_run(tmp_path / "run.mcap")
     assert [r.payload for r in records] == [p for k, p in bad if p is not OVER] + [good]
+
+
+def test_each_model_id_seen_is_noted_once_from_valid_messages_only(tmp_path):
+    import msgspec
+
+    rec = _recorder(tmp_path, "recorder.fetch_models=true")
+    other = samples(robot=ROBOT)["Decision"]
+    other.model_id = "m456"
+    off_contract = msgspec.msgpack.encode({"model_id": "m789", "junk": 1})  # not fetched
+    s = samples(robot=ROBOT)
+    for key, payload in [(keys.decision(ROBOT), encode(s["Decision"])),
+                         (keys.belief(ROBOT), encode(s["BeliefMsg"])),
+                         (keys.decision(ROBOT), encode(other)),
+                         (keys.belief(ROBOT), off_contract)]:
+        rec.bus.publish(key, payload)
+    assert sorted(rec._models) == ["m123", "m456"] and s["Decision"].model_id == "m123"
+    assert rec.counters["recorded"] == 4
+    rec.teardown()

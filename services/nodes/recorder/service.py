@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated
 
+import msgspec
+
 from services.nodes.recorder.throttle import StatusThrottle
 from shared.agentconfig import AgentConfig
 from shared.bus.base import QueryError
@@ -32,6 +34,7 @@ from shared.bus.service import Service, versions
 from shared.config import ConfigError, as_dict
 from shared.contract import ContractError, decode, encode, keys
 from shared.contract import messages as m
+from shared.contract.limits import check_structure
 from shared.limits import COUNT, POSITIVE_SECONDS, QUEUE_SIZE, SECONDS, Limit
 from shared.recording import RunFileError, RunWriter
 from shared.recording.format import run_id
@@ -84,6 +87,24 @@ def run_versions() -> dict[str, str]:
 
 
 _MODEL_KINDS = {"status", "belief", "decision"}
+
+
+class _ModelRef(msgspec.Struct):
+    model_id: str | None = ""
+
+
+_model_ref = msgspec.msgpack.Decoder(_ModelRef)
+
+
+def _model_id(payload: bytes) -> str:
+    """The ``model_id`` of a status, belief or decision without decoding the rest ("" if it
+    has none or does not decode): the full, checked decode is for model ids not seen yet."""
+    try:
+        check_structure(payload)
+        return _model_ref.decode(payload).model_id or ""
+    except Exception:  # noqa: BLE001 - any bytes: the message is recorded all the same
+        return ""
+
 MAX_MODELS = 16  # model ids fetched and attached per run (each costs queries to inference)
 MAX_SEEDS = 100_000  # episode seeds kept for the end record
 
@@ -188,6 +209,9 @@ class Recorder(Service):
             if len(self.seeds) < MAX_SEEDS:
                 self.seeds[str(ev.header.episode)] = ev.seed
         elif parsed.kind in _MODEL_KINDS and self.cfg.recorder.fetch_models:
+            seen = _model_id(payload)
+            if not seen or seen in self._models:  # the common case: no full decode
+                return
             try:
                 mid = decode(payload, m.MESSAGE_TYPES[parsed.spec.message]).model_id
             except ContractError:
