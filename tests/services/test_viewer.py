@@ -159,7 +159,8 @@ def test_demo_writes_the_run_file_and_its_rrd(tmp_path, exp1_dir):
                                      str(tmp_path / "spec.toml"), "--cache",
                                      str(tmp_path / "cache")),
                          cwd=tmp_path, capture_output=True, text=True, timeout=300,
-                         env={**os.environ, "PYTHONPATH": str(REPO)})
+                         env={**os.environ, "PYTHONPATH": str(REPO),
+                              "SAGURI_MODELS": str(tmp_path / "models")})  # its own latest
     assert out.returncode == 0, out.stderr[-3000:]
     mcaps = list((tmp_path / "runs").glob("*.mcap"))
     assert len(mcaps) == 1
