@@ -1,5 +1,12 @@
 """`saguri bench scale`'s Gibbs sweep: our sampler's steady-state sweep time against
-tomotopy's HDP on the same corpus, at 17..5,000 objects."""
+tomotopy's HDP on the same corpus, at 17..5,000 objects.
+
+Both on one thread (our chain kernel is serial, tomotopy trains with ``workers=1``), the same
+sweeps timed, in turn run by run (a change of the machine's load hits both), medians of at
+least 5 runs. Steady state: ours from the corpus's types, tomotopy after 30 sweeps (its topic
+count still grows after 10, and a sweep's cost grows with it). Each time is taken both on the
+wall clock (``ms``, ``ratio``) and as the process's CPU time (``cpu_ms``, ``cpu_ratio``), which
+a descheduling on a shared machine does not inflate."""
 
 from __future__ import annotations
 
@@ -8,6 +15,8 @@ import statistics
 import time
 
 import numpy as np
+
+TOMOTOPY_BURNIN = 30
 
 
 def _scale_corpus(n: int, n_mod=4, vocab=25, n_feat=50, n_types=21):
@@ -49,21 +58,39 @@ def _ours_sweep_s(X, types, sweeps: int, burnin: int = 3):
                          prior, True)
 
     def timed(i):
-        t0 = time.perf_counter()
+        """(wall, CPU) seconds per sweep of run i."""
+        t0, c0 = time.perf_counter(), time.process_time()
         chain(burnin, i)
-        t1 = time.perf_counter()
+        t1, c1 = time.perf_counter(), time.process_time()
         chain(burnin + sweeps, i)
-        return ((time.perf_counter() - t1) - (t1 - t0)) / sweeps
+        t2, c2 = time.perf_counter(), time.process_time()
+        return ((t2 - t1) - (t1 - t0)) / sweeps, ((c2 - c1) - (c1 - c0)) / sweeps
 
     chain(burnin + 1, 0)  # compile / load
     return timed
 
 
+def _tomotopy_sweep_s(docs, sweeps: int, seed: int, burnin: int = TOMOTOPY_BURNIN):
+    """(wall, CPU) seconds per sweep of tomotopy's HDP (same priors as ours: alpha = eta =
+    gamma = 1, no hyper-parameter optimisation) after `burnin` sweeps, on one thread."""
+    import tomotopy as tp
+    model = tp.HDPModel(alpha=1.0, eta=1.0, gamma=1.0, seed=seed, min_cf=0)
+    model.optim_interval = 0
+    for d in docs:
+        model.add_doc(d)
+    model.train(burnin, workers=1)
+    t0, c0 = time.perf_counter(), time.process_time()
+    model.train(sweeps, workers=1)
+    t1, c1 = time.perf_counter(), time.process_time()
+    return (t1 - t0) / sweeps, (c1 - c0) / sweeps, int(model.live_k)
+
+
 def gibbs_vs_objects(runs: int) -> dict:
-    from services.bench.model import _docs, _tomotopy_tokens_per_s
+    from services.bench.model import _docs
     from services.bench.scale import fit_exponent
     ns = (17, 50, 150, 500, 1500, 5000)
-    ours, theirs, tokens = [], [], []
+    runs = max(runs, 5)
+    ours, theirs, ours_cpu, theirs_cpu, topics, tokens = [], [], [], [], [], []
     for n in ns:
         X, types = _scale_corpus(n)
         tokens.append(n * 4 * 50)
@@ -72,17 +99,25 @@ def gibbs_vs_objects(runs: int) -> dict:
         a, b = [], []
         for i in range(runs):  # in turn, so that a change of the machine's load hits both
             a.append(ours_run(i))
-            b.append(tokens[-1] / _tomotopy_tokens_per_s(docs, 1, sweeps, burnin=10)[0])
-        ours.append(statistics.median(a))
-        theirs.append(statistics.median(b))
+            b.append(_tomotopy_sweep_s(docs, sweeps, i))
+        ours.append(statistics.median(x[0] for x in a))
+        ours_cpu.append(statistics.median(x[1] for x in a))
+        theirs.append(statistics.median(x[0] for x in b))
+        theirs_cpu.append(statistics.median(x[1] for x in b))
+        topics.append(int(statistics.median(x[2] for x in b)))
     sweep_ms = [1000 * t for t in ours]
     tomo_ms = [1000 * t for t in theirs]
     half = len(ns) // 2
     return {"name": "gibbs_sweep_vs_objects", "x_label": "objects (4 modalities x 50 features)",
             "x": list(ns), "ms": sweep_ms, "tomotopy_ms": tomo_ms,
+            "cpu_ms": [1000 * t for t in ours_cpu],
+            "tomotopy_cpu_ms": [1000 * t for t in theirs_cpu],
+            "threads": 1, "runs": runs, "tomotopy_burnin": TOMOTOPY_BURNIN,
+            "tomotopy_topics": topics,
             "tokens_per_s": [n / t for n, t in zip(tokens, ours, strict=True)],
             "tomotopy_tokens_per_s": [n / t for n, t in zip(tokens, theirs, strict=True)],
             "ratio": [b / a for a, b in zip(ours, theirs, strict=True)],
+            "cpu_ratio": [b / a for a, b in zip(ours_cpu, theirs_cpu, strict=True)],
             "exponent": fit_exponent(ns, sweep_ms),
             "exponent_tail": fit_exponent(ns[half:], sweep_ms[half:]),
             "tomotopy_exponent": fit_exponent(ns, tomo_ms)}
