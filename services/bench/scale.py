@@ -199,7 +199,8 @@ def plot(sweep: dict, path: Path) -> None:
 
     x, y = np.asarray(sweep["x"], float), np.asarray(sweep["ms"], float)
     fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
-    ax.loglog(x, y, "o-", label=f"total (exponent {sweep['exponent']:.2f})")
+    ours = "ours" if "tomotopy_ms" in sweep else "total"
+    ax.loglog(x, y, "o-", label=f"{ours} (exponent {sweep['exponent']:.2f})")
     extra = {"draw_ms": "hypothetical draws", "eq3_terms_ms": "eq. (3) terms",
              "capped_ms": "planner, capped at K = " + str(sweep.get("max_particles")),
              "tomotopy_ms": "tomotopy HDP"}
@@ -213,7 +214,10 @@ def plot(sweep: dict, path: Path) -> None:
     ax.set_title(sweep["name"].replace("_", " "))
     plain = matplotlib.ticker.FuncFormatter(lambda v, _: f"{v:g}")  # 2000, not 2 x 10^3
     ax.set_xticks(x)
-    ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(10, subs=(1.0, 2.0, 5.0)))
+    ys = np.concatenate([y] + [np.asarray(sweep[k], float) for k in extra if k in sweep])
+    narrow = ys.max() / ys.min() < 10  # less than a decade: label 1..9, not just 1, 2, 5
+    subs = tuple(range(1, 10)) if narrow else (1.0, 2.0, 5.0)
+    ax.yaxis.set_major_locator(matplotlib.ticker.LogLocator(10, subs=subs))
     for axis in (ax.xaxis, ax.yaxis):
         axis.set_major_formatter(plain)
         axis.set_minor_formatter(matplotlib.ticker.NullFormatter())
