@@ -8,7 +8,9 @@ import pytest
 
 from services.bench.fleet import parse_robots
 from services.bench.load import check_load, cpu_load
+from services.bench.model import _docs
 from services.bench.scale import fit_exponent
+from services.bench.scale_gibbs import _scale_corpus
 
 
 def _alive(pid):
@@ -49,6 +51,16 @@ def test_zero_load_starts_nothing():
 def test_fit_exponent_recovers_a_power_law(b):
     x = np.array([100, 200, 500, 1000, 5000])
     assert fit_exponent(x, 3.0 * x ** b) == pytest.approx(b, abs=1e-9)
+
+
+@pytest.mark.parametrize("n", [17, 50])
+def test_gibbs_scale_corpus_gives_tomotopy_the_same_tokens(n):
+    X, types = _scale_corpus(n)
+    docs = _docs(X)
+    assert len(docs) == n == types.size
+    for j in (0, n - 1):
+        ours = sorted(f"{m}_{v}" for m in X for v in np.repeat(np.arange(25), X[m][j]))
+        assert sorted(docs[j]) == ours and len(ours) == 4 * 50
 
 
 def test_robot_counts():
