@@ -14,6 +14,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from services.nodes.viewer.processes import stop_rerun
 from services.nodes.viewer.rerun_env import viewer_binary
 from shared.config import ConfigError
 
@@ -75,20 +76,7 @@ def _run(argv: list[str], web: bool, port: int, web_port: int) -> int:
     try:
         return proc.wait()
     except KeyboardInterrupt:
-        return _stop_group(proc)
+        stop_rerun(proc)
+        return 0  # stopped on request (Ctrl-C, SIGTERM): a normal end
     finally:
         signal.signal(signal.SIGTERM, previous)
-
-
-def _stop_group(proc: subprocess.Popen, grace_s: float = 5.0) -> int:
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            break
-        try:
-            proc.wait(grace_s)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    return 0

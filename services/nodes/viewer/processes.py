@@ -67,6 +67,8 @@ def start_rerun(argv: list[str], host: str, ports: list[int],
 
 
 def stop_rerun(proc: subprocess.Popen, grace_s: float = 5.0) -> None:
+    """End ``proc`` and its process group (a ``rerun`` launcher script and the viewer it
+    started): SIGTERM, then SIGKILL if it has not exited within ``grace_s``."""
     for sig in (signal.SIGTERM, signal.SIGKILL):
         try:
             os.killpg(proc.pid, sig)
