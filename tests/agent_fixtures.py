@@ -178,3 +178,35 @@ def decision(robot: str, episode: int, step: int, action: str | None, **kw):
     return m.Decision(header=m.header(robot, "planner/x", episode, step), action=action,
                       policy="greedy", gains={}, remaining=m.Gain(0.0, 0.0), n_evals=0,
                       compute_ms=kw.pop("compute_ms", 0.0), **kw)
+
+
+def memory_service(cls, robot: str, sets: list[str], bus):
+    """A service of class ``cls`` for ``robot`` on the in-memory ``bus``, set up, not running:
+    the test drives it message by message (``drain``, ``tick``)."""
+    from shared.agentconfig import AgentConfig
+    from shared.config import load_config
+
+    s = cls(load_config(AgentConfig, None, [f"bus.robot={robot}", *sets]), bus)
+    s.setup()
+    return s
+
+
+def drain(*services) -> None:
+    """Let every service handle what is waiting for it, until none has anything left."""
+    while any([s.process() for s in services]):
+        pass
+
+
+def sent(bus, kind: str, cls) -> list:
+    """Every message of key kind ``kind`` published on the in-memory ``bus``, decoded."""
+    from shared.contract import decode, keys
+
+    return [decode(p, cls) for k, p in bus.published if keys.parse(k).kind == kind]
+
+
+def decide(bus, driver, episode: int, step: int, action: str | None) -> None:
+    """A planner's decision for (episode, step) reaches the sim driver ``driver``."""
+    from shared.contract import encode, keys
+
+    bus.publish(keys.decision(driver.robot), encode(decision(driver.robot, episode, step, action)))
+    drain(driver)

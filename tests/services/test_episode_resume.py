@@ -7,16 +7,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from agent_fixtures import agent_sets, decision
+from agent_fixtures import agent_sets, decide, decision, drain, memory_service, sent
 
 from services.nodes.inference.service import InferenceService
 from services.nodes.planner.service import PlannerService
 from services.nodes.simdriver.service import SimDriver
 from services.nodes.simdriver.watch import ServiceWatch
-from shared.agentconfig import AgentConfig
 from shared.bus.memory import MemoryBus
-from shared.config import load_config
-from shared.contract import ContractError, decode, encode, keys
+from shared.contract import ContractError, encode, keys
 from shared.contract import messages as m
 
 ROBOT = "resume_bot"
@@ -24,19 +22,7 @@ AM = {"look": "v", "grasp": "h", "hit": "ah", "shake": "as"}
 
 
 def _service(cls, sets, bus):
-    cfg = load_config(AgentConfig, None, [f"bus.robot={ROBOT}", *sets])
-    s = cls(cfg, bus)
-    s.setup()
-    return s
-
-
-def _drain(*services) -> None:
-    while any([s.process() for s in services]):
-        pass
-
-
-def _sent(bus, kind: str, cls):
-    return [decode(p, cls) for k, p in bus.published if keys.parse(k).kind == kind]
+    return memory_service(cls, ROBOT, sets, bus)
 
 
 def test_watch_reports_a_service_that_left_and_came_back():
@@ -69,67 +55,62 @@ def driver(model_dir, exp1_dir):
     return bus, s, tokens
 
 
-def _decide(bus, s, episode, step, action):
-    bus.publish(keys.decision(ROBOT), encode(decision(ROBOT, episode, step, action)))
-    _drain(s)
-
-
 def test_driver_resends_the_episode_to_a_service_that_came_back(driver):
     bus, s, tokens = driver
-    _decide(bus, s, 1, 1, "grasp")
-    n_raw = len(_sent(bus, "raw", m.RawSensing))
+    decide(bus, s, 1, 1, "grasp")
+    n_raw = len(sent(bus, "raw", m.RawSensing))
     tokens["inference"].undeclare()
     s.tick()
-    assert len(_sent(bus, "episode", m.EpisodeEvent)) == 1  # only the start: it waits
+    assert len(sent(bus, "episode", m.EpisodeEvent)) == 1  # only the start: it waits
     tokens["inference"] = bus.token(keys.alive(ROBOT, "inference", "inference"))
     s.tick()
-    events = _sent(bus, "episode", m.EpisodeEvent)
+    events = sent(bus, "episode", m.EpisodeEvent)
     assert [(e.event, e.header.episode, e.header.step) for e in events] == [
         ("start", 1, 0), ("resume", 1, 1)]
     resume = events[1]
     assert resume.performed == ["grasp"] and resume.seed == events[0].seed
     assert resume.initial == ["look"] and resume.action_modality == events[0].action_modality
     again = [(r.action, r.header.step, r.header.episode)
-             for r in _sent(bus, "raw", m.RawSensing)[n_raw:]]
+             for r in sent(bus, "raw", m.RawSensing)[n_raw:]]
     assert again == [("look", 0, 1), ("grasp", 1, 1)]
-    first = _sent(bus, "raw", m.RawSensing)[:n_raw]
+    first = sent(bus, "raw", m.RawSensing)[:n_raw]
     assert all(np.array_equal(a.data["counts"], b.data["counts"])
-               for a, b in zip(first, _sent(bus, "raw", m.RawSensing)[n_raw:], strict=True))
+               for a, b in zip(first, sent(bus, "raw", m.RawSensing)[n_raw:], strict=True))
     s.tick()  # nothing new: no second resume
-    assert len(_sent(bus, "episode", m.EpisodeEvent)) == 2
+    assert len(sent(bus, "episode", m.EpisodeEvent)) == 2
     s.current.retry_at = 0.0  # no decision followed the resume in its time: again
     s.tick()
-    assert [e.event for e in _sent(bus, "episode", m.EpisodeEvent)] == ["start", "resume",
+    assert [e.event for e in sent(bus, "episode", m.EpisodeEvent)] == ["start", "resume",
                                                                          "resume"]
-    assert len(_sent(bus, "raw", m.RawSensing)) == n_raw + 4
-    _decide(bus, s, 1, 2, "hit")  # a decision: no more resumes
+    assert len(sent(bus, "raw", m.RawSensing)) == n_raw + 4
+    decide(bus, s, 1, 2, "hit")  # a decision: no more resumes
     assert s.current.retry_at is None and s.current.performed == {"look", "grasp", "hit"}
-    n_raw = len(_sent(bus, "raw", m.RawSensing))
+    n_raw = len(sent(bus, "raw", m.RawSensing))
     # The planner alone back: the episode state, no observations re-sent.
     tokens["planner"].undeclare()
     s.tick()
     tokens["planner"] = bus.token(keys.alive(ROBOT, "planner", "planner"))
     s.tick()
-    resume = _sent(bus, "episode", m.EpisodeEvent)[-1]
+    resume = sent(bus, "episode", m.EpisodeEvent)[-1]
     assert (resume.event, resume.header.step, resume.performed) == ("resume", 2,
                                                                      ["grasp", "hit"])
-    assert len(_sent(bus, "raw", m.RawSensing)) == n_raw
-    _decide(bus, s, 1, 3, None)  # the resumed episode ends by its decision: normal
-    end = [e for e in _sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][0]
+    assert len(sent(bus, "raw", m.RawSensing)) == n_raw
+    decide(bus, s, 1, 3, None)  # the resumed episode ends by its decision: normal
+    end = [e for e in sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][0]
     assert (end.reason, end.abnormal, end.unobserved) == ("stop", "", [])
     assert s.counters["resumes"] == 3 and s.counters["abnormal_episodes"] == 0
 
 
 def test_driver_marks_an_episode_that_timed_out_as_abnormal(driver):
     bus, s, _ = driver
-    _decide(bus, s, 1, 1, "grasp")
+    decide(bus, s, 1, 1, "grasp")
     s.current.deadline = 0.0  # no decision in time
     s.tick()
-    end = [e for e in _sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][0]
+    end = [e for e in sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][0]
     assert (end.reason, end.abnormal, end.unobserved, end.header.step) == (
         "timeout", "timeout", ["grasp"], 1)
-    _decide(bus, s, 2, 1, "fly")  # not an action of the world
-    end2 = [e for e in _sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][1]
+    decide(bus, s, 2, 1, "fly")  # not an action of the world
+    end2 = [e for e in sent(bus, "episode", m.EpisodeEvent) if e.event == "end"][1]
     assert (end2.header.episode, end2.abnormal, end2.unobserved) == (2, "bad_decision", [])
     assert s.counters["abnormal_episodes"] == 2
 
@@ -137,9 +118,9 @@ def test_driver_marks_an_episode_that_timed_out_as_abnormal(driver):
 def test_driver_stopped_inside_an_episode_ends_it_interrupted(driver):
     bus, s, _ = driver
     s.teardown()
-    end = _sent(bus, "episode", m.EpisodeEvent)[-1]
+    end = sent(bus, "episode", m.EpisodeEvent)[-1]
     assert (end.event, end.abnormal, end.unobserved) == ("end", "interrupted", ["look"])
-    assert [e.event for e in _sent(bus, "episode", m.EpisodeEvent)] == ["start", "end"]
+    assert [e.event for e in sent(bus, "episode", m.EpisodeEvent)] == ["start", "end"]
 
 
 def _event(what, step=0, performed=()):
@@ -169,18 +150,18 @@ def test_inference_resumes_once_without_double_counting(model_dir, exp1_dir):
     ref_bus.publish(keys.episode(ROBOT), encode(_event("start")))
     for step, a in steps:
         ref_bus.publish(keys.features(ROBOT, AM[a]), encode(_features(step, a, bags[a])))
-    _drain(ref)
-    expected = _sent(ref_bus, "belief", m.BeliefMsg)
+    drain(ref)
+    expected = sent(ref_bus, "belief", m.BeliefMsg)
     assert [b.header.step for b in expected] == [0, 1, 2]
 
     new = _service(InferenceService, agent_sets(model_dir, exp1_dir), bus)
     bus.publish(keys.episode(ROBOT), encode(_event("resume", 2, ["grasp", "hit"])))
     for i, (step, a) in enumerate([*steps, (1, "grasp")]):
         bus.publish(keys.features(ROBOT, AM[a]), encode(_features(step, a, bags[a])))
-        _drain(new)
+        drain(new)
         if i < 2:
-            assert not _sent(bus, "belief", m.BeliefMsg)  # catching up: steps 0, 1 not alone
-    (b,) = _sent(bus, "belief", m.BeliefMsg)
+            assert not sent(bus, "belief", m.BeliefMsg)  # catching up: steps 0, 1 not alone
+    (b,) = sent(bus, "belief", m.BeliefMsg)
     assert b.header.step == 2 and b.belief.observed == expected[2].belief.observed
     assert np.array_equal(b.belief.posterior, expected[2].belief.posterior)
     assert new.episodes[1].observation.keys() == {"v", "h", "ah"}
@@ -188,8 +169,8 @@ def test_inference_resumes_once_without_double_counting(model_dir, exp1_dir):
     # A resume for a service that is not inference: the kept belief again, the bags stay.
     ref_bus.publish(keys.episode(ROBOT), encode(_event("resume", 2, ["grasp", "hit"])))
     ref_bus.publish(keys.episode(ROBOT), encode(_event("start")))  # a repeated start
-    _drain(ref)
-    again = _sent(ref_bus, "belief", m.BeliefMsg)[3:]
+    drain(ref)
+    again = sent(ref_bus, "belief", m.BeliefMsg)[3:]
     assert [x.header.step for x in again] == [2]
     assert np.array_equal(again[0].belief.posterior, expected[2].belief.posterior)
     assert ref.episodes[1].recognised == 2 and len(ref.episodes[1].observation) == 3
@@ -204,25 +185,25 @@ def test_planner_joining_at_a_resume_decides_as_the_uninterrupted_one(model_dir,
     inf_bus.publish(keys.episode(ROBOT), encode(_event("start")))
     for step, a in [(0, "look"), (1, "grasp")]:
         inf_bus.publish(keys.features(ROBOT, AM[a]), encode(_features(step, a, bags[a])))
-    _drain(inf)
-    b0, b1 = _sent(inf_bus, "belief", m.BeliefMsg)
+    drain(inf)
+    b0, b1 = sent(inf_bus, "belief", m.BeliefMsg)
 
     ref_bus, bus = MemoryBus(), MemoryBus()
     ref = _service(PlannerService, agent_sets(model_dir, exp1_dir), ref_bus)
     for msg, key in ((_event("start"), keys.episode(ROBOT)), (b0, keys.belief(ROBOT))):
         ref_bus.publish(key, encode(msg))
-    _drain(ref)
-    (d1,) = _sent(ref_bus, "decision", m.Decision)
+    drain(ref)
+    (d1,) = sent(ref_bus, "decision", m.Decision)
     assert d1.action == "grasp", "the test's bags make grasp the first choice"
     # A resume still at step 0: the sim driver never got d1, which is sent again.
     ref_bus.publish(keys.episode(ROBOT), encode(_event("resume", 0)))
-    _drain(ref)
-    (_, d1_again) = _sent(ref_bus, "decision", m.Decision)
+    drain(ref)
+    (_, d1_again) = sent(ref_bus, "decision", m.Decision)
     assert (d1_again.header.step, d1_again.action) == (1, "grasp")
     assert d1_again.gains == d1.gains and ref.counters["decisions_resent"] == 1
     ref_bus.publish(keys.belief(ROBOT), encode(b1))
-    _drain(ref)
-    d2 = _sent(ref_bus, "decision", m.Decision)[2]
+    drain(ref)
+    d2 = sent(ref_bus, "decision", m.Decision)[2]
 
     new = _service(PlannerService, agent_sets(model_dir, exp1_dir), bus)
     for msg, key in ((_event("resume", 1, ["grasp"]), keys.episode(ROBOT)),
@@ -230,9 +211,9 @@ def test_planner_joining_at_a_resume_decides_as_the_uninterrupted_one(model_dir,
                      (_event("resume", 1, ["grasp"]), keys.episode(ROBOT)),
                      (b1, keys.belief(ROBOT))):
         bus.publish(key, encode(msg))
-    _drain(new)
+    drain(new)
     # b0 is stale, b1 decided once; the repeated resume (still step 1) gets it again
-    got, again = _sent(bus, "decision", m.Decision)
+    got, again = sent(bus, "decision", m.Decision)
     assert (got.header.step, got.action) == (2, d2.action) and new.counters["decisions"] == 1
     assert (again.header.step, again.action, again.gains) == (2, got.action, got.gains)
     assert {a: g.value for a, g in got.gains.items()} == {a: g.value for a, g in d2.gains.items()}

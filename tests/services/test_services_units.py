@@ -4,34 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from agent_fixtures import agent_sets, decision
+from agent_fixtures import agent_sets, decide, drain, memory_service, sent
 
 from services.nodes.features.service import FeatureService
 from services.nodes.inference.service import InferenceService
 from services.nodes.simdriver.service import SimDriver
-from shared.agentconfig import AgentConfig
 from shared.bus.memory import MemoryBus
-from shared.config import load_config
-from shared.contract import decode, encode, keys
+from shared.contract import encode, keys
 from shared.contract import messages as m
 
 ROBOT = "unit_bot"
 
 
 def _service(cls, sets, bus):
-    cfg = load_config(AgentConfig, None, [f"bus.robot={ROBOT}", *sets])
-    s = cls(cfg, bus)
-    s.setup()
-    return s
-
-
-def _drain(s) -> None:
-    while s.process():
-        pass
-
-
-def _sent(bus, kind: str, cls):
-    return [decode(p, cls) for k, p in bus.published if keys.parse(k).kind == kind]
+    return memory_service(cls, ROBOT, sets, bus)
 
 
 def test_features_pass_counts_and_reject_unextractable(model_dir, exp1_dir):
@@ -44,8 +30,8 @@ def test_features_pass_counts_and_reject_unextractable(model_dir, exp1_dir):
                        data={"images": np.zeros((1, 8, 8, 3), np.uint8)})
     for raw in (good, bad):
         bus.publish(keys.raw(ROBOT, raw.action), encode(raw))
-    _drain(s)
-    (f,) = _sent(bus, "features", m.Features)
+    drain(s)
+    (f,) = sent(bus, "features", m.Features)
     assert (f.header.episode, f.header.step, f.modality) == (3, 1, "h")
     assert f.counts.tolist() == [1, 0, 2, 0, 5]
     assert s.counters["extract_errors"] == 1
@@ -59,15 +45,15 @@ def test_inference_waits_for_start_and_ignores_duplicates(model_dir, exp1_dir):
     feat = m.Features(header=m.header(ROBOT, "test/t", 1, 0), object_id="o", action="look",
                       modality="v", counts=bag)
     bus.publish(keys.features(ROBOT, "v"), encode(feat))  # before its episode's start
-    _drain(s)
-    assert not _sent(bus, "belief", m.BeliefMsg)
+    drain(s)
+    assert not sent(bus, "belief", m.BeliefMsg)
     ev = m.EpisodeEvent(header=m.header(ROBOT, "test/t", 1, 0), event="start", object_id="o",
                         seed=9, world="w", action_modality={"look": "v", "grasp": "h"},
                         initial=["look"])
     bus.publish(keys.episode(ROBOT), encode(ev))
     bus.publish(keys.features(ROBOT, "v"), encode(feat))  # a duplicate
-    _drain(s)
-    (b,) = _sent(bus, "belief", m.BeliefMsg)
+    drain(s)
+    (b,) = sent(bus, "belief", m.BeliefMsg)
     assert (b.header.episode, b.header.step, b.belief.observed) == (1, 0, ["v"])
     assert b.model_id == s.model_id
 
@@ -99,17 +85,17 @@ def test_inference_recognises_features_overtaken_by_later_episode_events(model_d
                      (event(2, "start"), keys.episode(ROBOT)),
                      (features(1, 1, "h", [100, 0, 0, 0, 0]), keys.features(ROBOT, "h"))):
         bus.publish(key, encode(msg))
-    _drain(s)
+    drain(s)
     got = [(b.header.episode, b.header.step, b.belief.observed)
-           for b in _sent(bus, "belief", m.BeliefMsg)]
+           for b in sent(bus, "belief", m.BeliefMsg)]
     assert got == [(1, 0, ["v"]), (1, 1, ["v", "h"])]
     # Beyond the kept window a late bag is counted and logged, not silently lost.
     for e in range(3, 3 + KEEP_EPISODES):
         bus.publish(keys.episode(ROBOT), encode(event(e, "start")))
     bus.publish(keys.features(ROBOT, "h"), encode(features(1, 2, "h", [100, 0, 0, 0, 0])))
-    _drain(s)
+    drain(s)
     assert s.counters["stale_features"] == 1
-    assert len(_sent(bus, "belief", m.BeliefMsg)) == 2
+    assert len(sent(bus, "belief", m.BeliefMsg)) == 2
 
 
 @pytest.fixture
@@ -122,29 +108,24 @@ def driver(model_dir, exp1_dir):
     return bus, s
 
 
-def _decide(bus, s, episode, step, action):
-    bus.publish(keys.decision(ROBOT), encode(decision(ROBOT, episode, step, action)))
-    _drain(s)
-
-
 def test_simdriver_performs_decisions_and_ends_episodes(driver):
     bus, s = driver
-    raws = _sent(bus, "raw", m.RawSensing)
+    raws = sent(bus, "raw", m.RawSensing)
     assert [(r.action, r.header.step) for r in raws] == [("look", 0)]
-    _decide(bus, s, 1, 5, "grasp")  # wrong step: stale, ignored
-    _decide(bus, s, 1, 1, "grasp")
-    _decide(bus, s, 1, 1, "grasp")  # duplicate from a second planner: ignored
-    assert [(r.action, r.header.step) for r in _sent(bus, "raw", m.RawSensing)][1:] == [
+    decide(bus, s, 1, 5, "grasp")  # wrong step: stale, ignored
+    decide(bus, s, 1, 1, "grasp")
+    decide(bus, s, 1, 1, "grasp")  # duplicate from a second planner: ignored
+    assert [(r.action, r.header.step) for r in sent(bus, "raw", m.RawSensing)][1:] == [
         ("grasp", 1)]
     assert s.counters["stale_decisions"] == 2
-    _decide(bus, s, 1, 2, "fly")  # not an action of the world
-    ev = _sent(bus, "episode", m.EpisodeEvent)
+    decide(bus, s, 1, 2, "fly")  # not an action of the world
+    ev = sent(bus, "episode", m.EpisodeEvent)
     assert [(e.event, e.header.episode, e.reason) for e in ev] == [
         ("start", 1, ""), ("end", 1, "bad_decision"), ("start", 2, "")]
     assert ev[0].label == 1 and ev[0].initial == ["look"] and ev[0].seed != ev[2].seed
     s.current.deadline = 0.0  # the decision's deadline has passed
     s.tick()  # no decision in time
-    assert _sent(bus, "episode", m.EpisodeEvent)[-1].reason == "timeout"
+    assert sent(bus, "episode", m.EpisodeEvent)[-1].reason == "timeout"
     assert s.done
 
 
@@ -158,7 +139,7 @@ def test_inference_rejects_an_unknown_initial_action_and_keeps_its_episode(model
                          seed=9, world="w", initial=["sniff"])
     bus.publish(keys.episode(ROBOT), encode(ev))
     bus.publish(keys.episode(ROBOT), encode(bad))
-    _drain(s)
+    drain(s)
     # Refused as bad input naming the field (no traceback), not counted as a service bug.
     assert s.counters["rejected.unknown_name"] == 1 and s.counters["handler_errors"] == 0
     assert list(s.episodes) == [1] and s.episodes[1].initial == ("v",)
@@ -184,11 +165,11 @@ def test_planner_refuses_a_one_sample_belief_and_decides_on_two(model_dir, exp1_
     particles = one["belief"]["particles"]
     particles["shape"], particles["data"] = [1, width], particles["data"][:width * 8]
     bus.publish(keys.belief(ROBOT), msgspec.msgpack.encode(one))
-    _drain(s)
+    drain(s)
     assert s.counters["rejected"] == 1 and s.counters["handler_errors"] == 0
-    assert not _sent(bus, "decision", m.Decision)
+    assert not sent(bus, "decision", m.Decision)
     bus.publish(keys.belief(ROBOT), encode(two))
-    _drain(s)
-    (d,) = _sent(bus, "decision", m.Decision)
+    drain(s)
+    (d,) = sent(bus, "decision", m.Decision)
     assert d.header.episode == 1 and d.action in {"grasp", "hit", "shake"}
     assert all(g.stderr >= 0 for g in d.gains.values()) and s.counters["handler_errors"] == 0
