@@ -1,6 +1,7 @@
 """The launcher: start processes with subprocess, wait for their liveliness tokens, stream
 their output with a ``[name]`` prefix, restart crashed ones with exponential backoff, stop
-them all (SIGTERM, then SIGKILL after a grace period) in reverse order."""
+them all (SIGTERM, then SIGKILL after a grace period) in reverse order, the recorder and
+viewer after the services they record, the routers last."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from shared.errors import SaguriError
 from shared.recording.format import run_id
 
 _print_lock = threading.Lock()
+OBSERVERS = ("recorder", "viewer")  # they subscribe to what the others publish: stopped after
 
 
 def say(name: str, line: str, stream=None) -> None:
@@ -245,10 +247,17 @@ class Launcher:
             stop.wait(0.05)
 
     def stop(self) -> None:
-        """SIGTERM in reverse order (the router last), SIGKILL after the grace period."""
+        """SIGTERM in reverse order, SIGKILL after the grace period, in three stages, each
+        once the previous one has exited: the services that act (sim driver, planner, ...),
+        then those that record and view them (``OBSERVERS``), then the routers. A service's
+        last publications (a sim driver stopped inside an episode says the episode ended
+        ``interrupted``) leave with its session's close, so they reach a recorder that is
+        still subscribed; stopped together, the recorder was often gone before them."""
         routers = [r for r in self.procs if r.spec.service == "router"]
-        others = [r for r in reversed(self.procs) if r not in routers]
+        observers = [r for r in reversed(self.procs) if r.spec.service in OBSERVERS]
+        others = [r for r in reversed(self.procs) if r not in routers and r not in observers]
         self._terminate(others)
+        self._terminate(observers)
         if self.bus is not None:
             self._watches.clear()
             self.bus.close()

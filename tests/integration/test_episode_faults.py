@@ -2,7 +2,8 @@
 the router, SIGKILLed mid-episode and started again, the episode resumes and completes with all
 its observations and the decisions of run_episode, not marked abnormal; inference that never comes
 back, the episode ends abnormally (timeout) and the recording, `saguri info`, offline replay's
-report and the demo's table say so."""
+report and the demo's table say so; a launch stopped inside an episode records its interrupted
+end."""
 
 from __future__ import annotations
 
@@ -12,13 +13,14 @@ import signal
 import time
 
 import pytest
-from agent_fixtures import agent_sets, reference_decisions
+from agent_fixtures import Observer, agent_sets, launch_agent, reference_decisions
 from bus_fixtures import Proc, bus_config, saguri_argv, wait_until
 
 from services.cli.main import main as saguri
 from shared.bus.zbus import ZenohBus
 from shared.contract import decode, keys
 from shared.contract import messages as m
+from shared.recording import RunReader
 
 pytestmark = pytest.mark.integration
 ROBOT = "fault_bot"
@@ -177,3 +179,27 @@ def test_an_inference_that_never_returns_ends_the_episode_abnormally(stack, mode
     report = json.loads(out.read_text())
     assert [(a["episode"], a["abnormal"]) for a in report["abnormal"]] == [(1, "timeout")]
     assert "ABNORMAL episode 1 (object04): ended timeout" in capsys.readouterr().out
+
+
+def test_a_launch_stopped_inside_an_episode_records_its_interrupted_end(tmp_path, model_dir,
+                                                                        exp1_dir):
+    """The launcher stopped while episode 1 waits for a decision (no planner): the sim
+    driver's last publication, the episode's end marked interrupted, is in the recording,
+    round after round (stopped together with the sim driver, the recorder missed it in 9 of
+    10 rounds)."""
+    sets = [*agent_sets(model_dir, exp1_dir, OBJECTS),
+            'episode.wait_for=["recorder","observer"]', "episode.decision_timeout_s=120"]
+    for round_ in range(4):
+        run = tmp_path / f"run-{round_}.mcap"
+        launch = launch_agent(tmp_path, sets, ROBOT, ("router", "recorder", "simdriver"),
+                              args={"recorder": ["--set", f"recorder.path={run}"]})
+        with launch as endpoint:
+            observer = Observer(endpoint, ROBOT)  # the episode starts once it is there
+            try:
+                wait_until(lambda: observer.events, "episode 1's start", 60)  # noqa: B023
+            finally:
+                observer.close()
+        events = [decode(r.payload, m.EpisodeEvent) for r in RunReader(run).records()
+                  if keys.parse(r.key).kind == "episode"]
+        assert [(e.event, e.header.episode, e.reason, e.abnormal) for e in events] == [
+            ("start", 1, "", ""), ("end", 1, "interrupted", "interrupted")], round_
