@@ -5,11 +5,14 @@ the plain `mcap` reader on the result. Measures what was lost against the open c
 Lost: a stream message published before the kill (after the first one the killed recorder
 kept) that is not in its segment. The recorder writes each message as the bus delivers it, so
 a lost message was either in the open chunk (delivered, not yet closed into the file) or still
-on its way (published less than one delivery latency before the kill: the round's largest
-receive time - publish time among the messages it kept). What was in the open chunk is then
-checked against what an open chunk can hold: at most ``chunk_bytes``, its first message
-received less than ``flush_s`` (+ the loop's tick, which closes an idle chunk) before the
-kill, and nothing kept after a lost message on the same key (a hole is never the open chunk;
+on its way: published less than one delivery latency before the kill (the largest receive
+time - publish time among the kept messages published in the last ``RECENT_S`` before the
+kill, so a slow moment elsewhere in the round excuses nothing). On its way includes what the
+transport held for a recorder still busy with the previous message: the stricter count
+(``all_lost_within_open_chunk``) takes every lost message as delivered. What was in the open
+chunk is checked against what an open chunk can hold: at most ``chunk_bytes``, its first
+message received less than ``flush_s`` (+ the loop's tick, which closes an idle chunk) before
+the kill, and nothing kept after a lost message on the same key (a hole is never the open chunk;
 keys are compared one by one: zenoh orders per key, priorities reorder across keys)."""
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 
 ROBOT = "bench_faults"
 TICK_S = 0.05  # the recorder's loop period: an open chunk is closed at most this late
+RECENT_S = 0.5  # the delivery latency at the kill: from the messages published this shortly before
 
 
 class Stream:
@@ -158,7 +162,8 @@ def losses(sent: list[tuple[float, int, int, int]], t_up: float, t_kill: float,
         if x[1] in kept:
             last_kept[x[3]] = max(last_kept.get(x[3], -1), x[1])
     holes = [x for x in lost if x[1] < last_kept.get(x[3], -1)]
-    latency = max(kept.values(), default=0.0)
+    recent = [kept[x[1]] for x in window if x[1] in kept and x[0] >= t_kill - RECENT_S]
+    latency = max(recent or kept.values(), default=0.0)
     in_flight = [x for x in lost if x[0] > t_kill - latency and x not in holes]
     open_chunk = [x for x in lost if x not in in_flight and x not in holes]
     open_bytes = sum(x[2] for x in open_chunk)
@@ -170,7 +175,8 @@ def losses(sent: list[tuple[float, int, int, int]], t_up: float, t_kill: float,
         "in_flight": len(in_flight), "open_chunk": len(open_chunk),
         "open_chunk_bytes": open_bytes, "open_chunk_age_s": round(open_age, 3),
         "latency_ms": {"median": round(1e3 * lats[len(lats) // 2], 1) if lats else None,
-                       "max": round(1e3 * latency, 1)},
+                       "max": round(1e3 * max(lats, default=0.0), 1),
+                       "at_kill": round(1e3 * latency, 1)},
         "within_open_chunk": not holes and open_bytes <= chunk_bytes
         and open_age <= flush_s + TICK_S + latency,
         # stricter: as if every lost message had reached the recorder (none on its way)
@@ -223,6 +229,8 @@ def recorder_kills(args, procs, endpoint: str, tmp: Path) -> dict:
         "open_chunk_bytes_max": max((x["open_chunk_bytes"] for x in rounds), default=0),
         "open_chunk_age_s_max": max((x["open_chunk_age_s"] for x in rounds), default=0.0),
         "latency_ms_max": max((x["latency_ms"]["max"] for x in rounds), default=0.0),
+        "latency_at_kill_ms_max": max((x["latency_ms"]["at_kill"] for x in rounds),
+                                      default=0.0),
         "truncated_reported": sum(bool(x["truncated"]) for x in rounds),
         "rounds": rounds}
 
@@ -261,7 +269,8 @@ def print_kills(k: dict) -> None:
           f"{k['open_chunk_bytes_max']} B (chunk {k['chunk_bytes']} B), opened "
           f"{k['open_chunk_age_s_max']} s before the kill (flush_s {k['flush_s']} + tick "
           f"{TICK_S} + latency); still on the way: max {k['in_flight_max']} (delivery "
-          f"latency max {k['latency_ms_max']} ms); counting every lost message as in the "
+          f"latency in the {RECENT_S} s before a kill max {k['latency_at_kill_ms_max']} ms, "
+          f"in a whole round {k['latency_ms_max']} ms); counting every lost message as in the "
           f"open chunk: {k['all_lost_within_open_chunk']}/{k['kills']} within it")
 
 

@@ -132,3 +132,16 @@ def test_service_kills_counts_holes_in_each_publishers_sequence():
                rec(d, "planner/a", 0, 5), rec(d, "planner/a", 1, 6),  # restarted: no hole
                rec(keys.status("b", "x"), "x/y", 0, 7), rec(keys.status("b", "x"), "x/y", 9, 8)]
     assert missing_publications(records) == [(d, "planner/a", 4, 2)]
+
+
+def test_only_the_latency_just_before_the_kill_excuses_a_loss_as_on_its_way():
+    from services.bench.fault_recorder import RECENT_S, losses
+
+    sent, t_kill = _stream(n=200), 1.995  # 10 ms apart; the last kept one is 194
+    kept = {i: 0.002 for i in range(195)} | {10: 0.1}  # slow, but long before the kill
+    assert sent[10][0] < t_kill - RECENT_S
+    x = losses(sent, 0.0, t_kill, kept, 8192, 0.2)
+    assert (x["in_flight"], x["open_chunk"]) == (0, 5)
+    assert x["latency_ms"] == {"median": 2.0, "max": 100.0, "at_kill": 2.0}
+    near = kept | {190: 0.1}
+    assert losses(sent, 0.0, t_kill, near, 8192, 0.2)["in_flight"] == 5
