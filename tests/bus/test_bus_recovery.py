@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import signal
 import threading
-import time
 
 import pytest
-from bus_fixtures import ROBOT, bus_config, free_port
+from bus_fixtures import ROBOT, bus_config, free_port, wait_until
 
 from shared.bus.zbus import ZenohBus
 from shared.contract import keys
@@ -35,13 +34,6 @@ class Publisher(threading.Thread):
             self.halt.wait(0.01)
 
 
-def until(condition, what: str, timeout: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
-
-
 def outage(start_router, n_during: int):
     """Publish through a router that is killed, stays down while ``n_during`` publications
     are made, and comes back on the same port; (what arrived, what was sent, the receiver)."""
@@ -55,18 +47,18 @@ def outage(start_router, n_during: int):
         assert not pub_bus.wait_matching([KEY], 30)
         pub = Publisher(pub_bus)
         pub.start()
-        until(lambda: len(got) >= 20, "publications before the outage")
+        wait_until(lambda: len(got) >= 20, "publications before the outage", 60)
         router.popen.send_signal(signal.SIGKILL)
         router.popen.wait(10)
         pub.limit = down_at = pub.sent + n_during
-        until(lambda: pub.sent >= down_at, "publications during the outage")
+        wait_until(lambda: pub.sent >= down_at, "publications during the outage", 60)
         start_router(port)
         pub.limit = None
-        until(lambda: got and got[-1] >= down_at, "publications after the outage")
+        wait_until(lambda: got and got[-1] >= down_at, "publications after the outage", 60)
         pub.halt.set()
         pub.join()
-        until(lambda: got[-1] == pub.sent - 1 or sub_bus.missed[KEY], "the last publication",
-              timeout=30)
+        wait_until(lambda: got[-1] == pub.sent - 1 or sub_bus.missed[KEY], "the last publication",
+                   timeout=30)
         return got, pub.sent, sub_bus
     finally:
         pub_bus.close()

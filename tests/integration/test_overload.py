@@ -10,7 +10,7 @@ import signal
 import time
 
 from agent_fixtures import agent_sets
-from bus_fixtures import bus_config, free_port
+from bus_fixtures import bus_config, free_port, wait_until
 
 from services.bench.flood import Decisions, OpenLoop, plan_payloads, spec_file
 from services.launcher import Launcher, load_spec
@@ -41,13 +41,6 @@ def _world(exp1_dir):
     return DatasetWorld(load_dataset(exp1_dir), "test")
 
 
-def _until(condition, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, what
-        time.sleep(0.02)
-
-
 def test_a_query_flood_leaves_live_decisions_going(tmp_path, model_dir, exp1_dir):
     sets = agent_sets(model_dir, exp1_dir) + [
         "episode.repeat=0", 'episode.wait_for=["features","inference","planner","observer"]']
@@ -58,7 +51,7 @@ def test_a_query_flood_leaves_live_decisions_going(tmp_path, model_dir, exp1_dir
         with ZenohBus.open(bus_config(endpoint, ROBOT)) as bus:
             decisions = Decisions(bus, ROBOT)
             token = bus.token(keys.alive(ROBOT, "observer", "test"))  # episodes start
-            _until(lambda: len(decisions.times) >= 5, 120, "no live decisions")
+            wait_until(lambda: len(decisions.times) >= 5, "live decisions", 120)
             flood, before = OpenLoop(bus.session, keys.plan(ROBOT)), len(decisions.times)
             deadline = time.monotonic() + 90
             while len(decisions.times) < before + 10 or len(flood.sent) < 400:

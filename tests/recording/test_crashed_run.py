@@ -6,11 +6,10 @@ from __future__ import annotations
 
 import json
 import signal
-import time
 
 import pytest
 from agent_fixtures import agent_sets
-from bus_fixtures import bus_config, saguri_argv
+from bus_fixtures import bus_config, saguri_argv, wait_until
 from run_rows import plain_rows, rows
 
 from services.cli.main import main as saguri
@@ -52,12 +51,6 @@ class Watch:
             if ev.event == "end":
                 self.ended.add(ev.header.episode)
 
-    @staticmethod
-    def until(condition, what: str, timeout: float = 180.0) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
-            assert time.monotonic() < deadline, f"timed out waiting for {what}"
-            time.sleep(0.05)
 
 
 def test_recorder_killed_mid_episode(router, start_process, model_dir, exp1_dir, tmp_path):
@@ -77,13 +70,13 @@ def test_recorder_killed_mid_episode(router, start_process, model_dir, exp1_dir,
             p.wait_for_output("ready", 120)
         sim = _start(start_process, router, "simdriver", sets, "--set",
                      'episode.wait_for=["features","inference","planner","recorder"]')
-        watch.until(lambda: watch.attached >= 1, "the recorder to attach the model")
-        watch.until(lambda: 2 in watch.decided, "a decision of episode 2")
+        wait_until(lambda: watch.attached >= 1, "the recorder to attach the model", 180)
+        wait_until(lambda: 2 in watch.decided, "a decision of episode 2", 180)
         rec.popen.send_signal(signal.SIGKILL)
         rec.popen.wait(10)
         rec2 = _start(start_process, router, "recorder", sets, *rec_sets)
         rec2.wait_for_output("ready", 30)
-        watch.until(lambda: len(watch.ended) == len(OBJECTS), "every episode to end")
+        wait_until(lambda: len(watch.ended) == len(OBJECTS), "every episode to end", 180)
         for p in (sim, *agent):
             assert p.stop() == 0, p.output()[-2000:]
         assert rec2.stop() == 0, rec2.output()[-2000:]

@@ -8,13 +8,12 @@ import os
 import socket
 import subprocess
 import sys
-import time
 import urllib.request
 from pathlib import Path
 
 import msgspec
 import pytest
-from bus_fixtures import REPO, ROBOT, free_port, saguri_argv
+from bus_fixtures import REPO, ROBOT, free_port, saguri_argv, wait_until
 from test_viewer import RERUN, loop_messages
 
 from shared.contract import decode, encode, keys
@@ -121,19 +120,19 @@ def test_saguri_view_serves_a_run_to_the_browser(start_process, tmp_path):
     proc = start_process(saguri_argv("view", str(path), "--web", "--port", str(port),
                                      "--web-port", str(web)), "view")
     proc.wait_for_output("saguri view: open", timeout=60)
-    deadline, page = time.monotonic() + 60, b""
-    while time.monotonic() < deadline and b"<html" not in page.lower():
-        try:
-            page = urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=2).read()
-        except OSError:
-            time.sleep(0.1)
-    assert b"<html" in page.lower(), proc.output()[-2000:]
+    wait_until(lambda: b"<html" in _page(web).lower(), "the web viewer's page", 60)
     assert f"127.0.0.1%3A{port}" in proc.output()
     assert proc.stop() == 0
-    deadline = time.monotonic() + 15  # the viewer it started is gone with it
-    while time.monotonic() < deadline and _accepts(web):
-        time.sleep(0.1)
-    assert not _accepts(web) and not _accepts(port)
+    wait_until(lambda: not _accepts(web), "the viewer it started to be gone with it")
+    assert not _accepts(port)
+
+
+def _page(port: int) -> bytes:
+    """The page served on loopback ``port``, or b"" while nothing answers there."""
+    try:
+        return urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2).read()
+    except OSError:
+        return b""
 
 
 def _listeners(port: int) -> set[str]:
@@ -175,10 +174,7 @@ def test_the_served_viewer_listens_on_loopback_only(router, start_process, tmp_p
     assert f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{port}" \
         in proc.output()
     assert proc.stop() == 0, proc.output()[-2000:]
-    deadline = time.monotonic() + 15
-    while time.monotonic() < deadline and (_listeners(port) or _listeners(web)):
-        time.sleep(0.1)
-    assert not _listeners(port) and not _listeners(web)
+    wait_until(lambda: not _listeners(port) and not _listeners(web), "rerun's ports to close")
 
 
 def test_the_spawned_viewer_is_bound_to_viewer_bind():
