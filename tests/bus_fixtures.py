@@ -58,6 +58,16 @@ def saguri_argv(*args: str) -> list[str]:
     return [sys.executable, "-m", "services.cli", *args]
 
 
+def run_service(start_process, endpoint: str, name: str, robot: str, sets, *extra: str):
+    """``saguri run NAME`` connected to ``endpoint`` for ``robot`` (instance ``NAME_t``,
+    heartbeats every 0.3 s), with ``--set`` for each of ``sets`` and then ``extra``."""
+    args = ["run", name, "--connect", endpoint, "--set", f"bus.robot={robot}",
+            "--set", "bus.heartbeat_s=0.3", "--instance", f"{name}_t"]
+    for s in sets:
+        args += ["--set", s]
+    return start_process(saguri_argv(*args, *extra), name)
+
+
 class Proc:
     """A started subprocess with its combined output in ``log`` (a file)."""
 

@@ -13,7 +13,8 @@ from collections import Counter
 import numpy as np
 import pytest
 from agent_fixtures import agent_sets
-from bus_fixtures import bus_config, on_disk, saguri_argv, wait_until
+from bus_fixtures import bus_config, on_disk, run_service, wait_until
+from run_rows import rrd_rows
 
 from services.cli.main import main as saguri
 from shared.bus.zbus import ZenohBus
@@ -25,14 +26,6 @@ pytestmark = pytest.mark.integration
 ROBOT = "rec_bot"
 OBJECTS = ("object04", "object13")
 AGENT = ("features", "inference", "planner")
-
-
-def _start(start_process, router, name, sets, *extra):
-    args = ["run", name, "--connect", router, "--set", f"bus.robot={ROBOT}",
-            "--set", "bus.heartbeat_s=0.3", "--instance", f"{name}_t"]
-    for s in sets:
-        args += ["--set", s]
-    return start_process(saguri_argv(*args, *extra), name)
 
 
 def _collect(router, key_expr):
@@ -73,14 +66,14 @@ def recorded(router, model_dir, exp1_dir, tmp_path_factory):
         return p
 
     try:
-        rec = _start(start, router, "recorder", sets, "--set", f"recorder.path={path}")
+        rec = run_service(start, router, "recorder", ROBOT, sets, "--set", f"recorder.path={path}")
         rec.wait_for_output("ready", 30)
-        agent = [_start(start, router, s, sets) for s in AGENT]
+        agent = [run_service(start, router, s, ROBOT, sets) for s in AGENT]
         for p in agent:
             p.wait_for_output("ready", 60)
         bus, q = _collect(router, keys.episode(ROBOT))
-        sim = _start(start, router, "simdriver", sets, "--set",
-                     'episode.wait_for=["features","inference","planner","recorder"]')
+        sim = run_service(start, router, "simdriver", ROBOT, sets, "--set",
+                          'episode.wait_for=["features","inference","planner","recorder"]')
         _wait_ends(q, len(OBJECTS))
         bus.close()
         for p in (sim, *agent):  # each publishes its final Status, then the recorder stops
@@ -147,8 +140,6 @@ def test_changed_planner_is_reported_not_hidden(recorded):
 
 
 def test_to_rrd_has_the_viewer_entities_per_step(recorded):
-    from test_viewer import rrd_rows
-
     path, tmp, _ = recorded
     out = tmp / "run.rrd"
     assert saguri(["replay", str(path), "--to-rrd", str(out)]) == 0
@@ -171,7 +162,7 @@ def test_bus_replay_into_live_services_reproduces_the_beliefs(recorded, router,
     records, _ = read_run(path)
     want = {(b.header.episode, b.header.step): b.belief.posterior
             for b in (r.decode() for r in records if r.message_type == "BeliefMsg")}
-    agent = [_start(start_process, router, s, sets) for s in AGENT]
+    agent = [run_service(start_process, router, s, ROBOT, sets) for s in AGENT]
     for p in agent:
         p.wait_for_output("ready", 60)
     bus, q = _collect(router, keys.belief(ROBOT))

@@ -9,7 +9,7 @@ import signal
 
 import pytest
 from agent_fixtures import agent_sets
-from bus_fixtures import bus_config, saguri_argv, wait_until
+from bus_fixtures import bus_config, run_service, wait_until
 from run_rows import plain_rows, rows
 
 from services.cli.main import main as saguri
@@ -21,14 +21,6 @@ from shared.recording import read_run
 pytestmark = pytest.mark.integration
 ROBOT = "crash_bot"
 OBJECTS = ("object04", "object13", "object02")
-
-
-def _start(start_process, router, name, sets, *extra):
-    args = ["run", name, "--connect", router, "--set", f"bus.robot={ROBOT}",
-            "--set", "bus.heartbeat_s=0.3", "--instance", f"{name}_t"]
-    for s in sets:
-        args += ["--set", s]
-    return start_process(saguri_argv(*args, *extra), name)
 
 
 class Watch:
@@ -62,19 +54,19 @@ def test_recorder_killed_mid_episode(router, start_process, model_dir, exp1_dir,
     for key in (keys.status(ROBOT, "recorder"), keys.decision(ROBOT), keys.episode(ROBOT)):
         bus.subscribe(key, watch)
     try:
-        rec = _start(start_process, router, "recorder", sets, *rec_sets)
+        rec = run_service(start_process, router, "recorder", ROBOT, sets, *rec_sets)
         rec.wait_for_output("ready", 30)
-        agent = [_start(start_process, router, s, sets) for s in ("features", "inference",
-                                                                    "planner")]
+        agent = [run_service(start_process, router, s, ROBOT, sets)
+                 for s in ("features", "inference", "planner")]
         for p in agent:
             p.wait_for_output("ready", 120)
-        sim = _start(start_process, router, "simdriver", sets, "--set",
-                     'episode.wait_for=["features","inference","planner","recorder"]')
+        sim = run_service(start_process, router, "simdriver", ROBOT, sets, "--set",
+                          'episode.wait_for=["features","inference","planner","recorder"]')
         wait_until(lambda: watch.attached >= 1, "the recorder to attach the model", 180)
         wait_until(lambda: 2 in watch.decided, "a decision of episode 2", 180)
         rec.popen.send_signal(signal.SIGKILL)
         rec.popen.wait(10)
-        rec2 = _start(start_process, router, "recorder", sets, *rec_sets)
+        rec2 = run_service(start_process, router, "recorder", ROBOT, sets, *rec_sets)
         rec2.wait_for_output("ready", 30)
         wait_until(lambda: len(watch.ended) == len(OBJECTS), "every episode to end", 180)
         for p in (sim, *agent):

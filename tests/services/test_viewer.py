@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from bus_fixtures import ROBOT, bus_config, saguri_argv, wait_until
 from contract_samples import samples
+from run_rows import rrd_rows
 
 from services.nodes.viewer.blueprint import blueprint  # the package turns analytics off
 from services.nodes.viewer.convert import to_rrd
@@ -48,17 +49,6 @@ def loop_messages(n_steps: int = N_STEPS):
     end.event, end.reason = "end", "stop"
     add(keys.episode(ROBOT), end, n_steps)
     return out
-
-
-def rrd_rows(path) -> tuple[Counter, list]:
-    from rerun.chunk import RrdReader
-
-    reader = RrdReader(path)
-    rows: Counter = Counter()
-    for chunk in reader.stream():
-        if not chunk.is_static:
-            rows[chunk.entity_path] += chunk.num_rows
-    return rows, reader.blueprints()
 
 
 def expect(rows: Counter, n: int, images: int) -> None:
