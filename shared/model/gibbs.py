@@ -25,6 +25,7 @@ import numpy as np
 from shared.model.concentration import resample_gamma, resample_lambda
 from shared.model.fastrng import new_state, step
 from shared.model.gibbs_moves import (
+    block_cache,
     block_sweep,
     joint_loglik,
     kill_slot,
@@ -215,6 +216,7 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
     n_per_obj = obj_start[1:] - obj_start[:-1]
     blk = np.empty(max(n_per_obj.max(), 1), np.int64)
     obj_words = object_words(obj_start, tok_w, tok_mod, n_mod, vtot)
+    g_cache = block_cache(kc)
     trace = np.full(n_iter, -np.inf)
     states = np.empty((n_iter if record else 0, z.size), np.int64)
     mains = np.zeros((n_iter, n_obj), np.int64)
@@ -228,7 +230,8 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
         if use_blocks:
             nact = block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k,
                                inv, act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow,
-                               lgd, drow, lp, ll_buf, cand, cnt, words, blk, rs, obj_words)
+                               lgd, drow, lp, ll_buf, cand, cnt, words, blk, rs, obj_words,
+                               g_cache)
         m_tot = sample_beta(n_jk, act, nact, beta, beta_u, lam, gamma, rs)
         if resample:
             gamma = resample_gamma(gamma, nact, m_tot, prior[0], prior[1])

@@ -19,7 +19,8 @@ def _sample_log(lp: np.ndarray, n: int, rs: np.ndarray) -> int:
         mx = max(mx, lp[i])
     total = 0.0
     for i in range(n):
-        lp[i] = math.exp(lp[i] - mx)
+        d = lp[i] - mx
+        lp[i] = math.exp(d) if d > -746.0 else 0.0  # exp is exactly 0 below -745.14
         total += lp[i]
     u = uniform(rs) * total
     acc = 0.0
@@ -57,13 +58,14 @@ def kill_slot(k, act, nact, beta, beta_u):
 @njit(cache=True)
 def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, inv,
                 act, nact, beta, beta_u, lam, gamma, vsz, alpha, lgw, wrow, lgd, drow,
-                lp, ll, cand, cnt, words, blk, rs, obj_words):
+                lp, ll, cand, cnt, words, blk, rs, obj_words, g_cache):
     """Relabel all of object j's features of category k at once (the CRF dish step for the
     union of j's tables serving k): among k, the live categories j does not use, and a new
     one, with weight Γ(lam β + n)/Γ(lam β) times the Dirichlet-multinomial of the block (for a
     new category, times U / β: see below). Each object's blocks are visited in a random order.
     `lgw[wrow[m], n]` = lgamma(n + alpha_m), `lgd[drow[m], n]` = lgamma(n + V_m alpha_m).
-    `obj_words`: ``object_words``'s word counts of whole objects, for blocks that are one."""
+    `obj_words`: ``object_words``'s word counts of whole objects, for blocks that are one;
+    `g_cache`: ``block_cache``'s work arrays."""
     ow, oc, ostart, om = obj_words
     kc = beta.size
     n_mod = vsz.size
@@ -72,11 +74,12 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
     b_of = np.empty(kc, np.int64)  # slot -> its block's index in `used`
     b_start = np.empty(kc + 1, np.int64)
     b_fill = np.empty(kc, np.int64)
-    # lgamma(lam b + n) - lgamma(lam b) of each slot's last (b, n): most blocks are whole
-    # objects of one size, and beta changes only where a category opens or closes
-    g_beta = np.full(kc, -1.0)
-    g_n = np.zeros(kc, np.int64)
-    g_ratio = np.empty(kc)
+    # lgamma(lam b + n) - lgamma(lam b) of each slot for its current b: in a table for small
+    # blocks (the strays beside an object's main block), else for the slot's last n (most
+    # blocks are whole objects of one size); beta changes only where a category opens or closes
+    g_small, g_beta, g_lb, g_n, g_ratio = g_cache
+    g_beta[:] = -1.0
+    n_small = g_small.shape[1]
     for j in range(obj_start.size - 1):
         nu = 0
         for a in range(nact):
@@ -163,12 +166,22 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             alone = n_k[k] == 0
             for c in range(nc):
                 kk = cand[c]
-                if g_beta[kk] != beta[kk] or g_n[kk] != n_blk:
-                    lb = lam * beta[kk]
+                if g_beta[kk] != beta[kk]:
                     g_beta[kk] = beta[kk]
-                    g_n[kk] = n_blk
-                    g_ratio[kk] = math.lgamma(lb + n_blk) - math.lgamma(lb)
-                lp[c] = g_ratio[kk] + ll[c]
+                    g_lb[kk] = math.lgamma(lam * beta[kk])
+                    g_small[kk, :] = np.nan
+                    g_n[kk] = -1
+                if n_blk < n_small:
+                    g = g_small[kk, n_blk]
+                    if g != g:
+                        g = math.lgamma(lam * beta[kk] + n_blk) - g_lb[kk]
+                        g_small[kk, n_blk] = g
+                else:
+                    if g_n[kk] != n_blk:
+                        g_n[kk] = n_blk
+                        g_ratio[kk] = math.lgamma(lam * beta[kk] + n_blk) - g_lb[kk]
+                    g = g_ratio[kk]
+                lp[c] = g + ll[c]
                 if alone and cand[c] == k:
                     lp[c] += math.log((beta[k] + beta_u[0]) / beta[k])
             fresh = -1
@@ -206,6 +219,13 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             if kk != k and n_k[k] == 0:
                 nact = kill_slot(k, act, nact, beta, beta_u)
     return nact
+
+
+@njit(cache=True)
+def block_cache(kc, n_small=24):
+    """Work arrays of ``block_sweep``'s cache of lgamma(lam b + n) - lgamma(lam b) per slot."""
+    return (np.empty((kc, n_small)), np.empty(kc), np.empty(kc), np.zeros(kc, np.int64),
+            np.empty(kc))
 
 
 @njit(cache=True)
