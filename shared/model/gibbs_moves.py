@@ -80,6 +80,8 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
     g_small, g_beta, g_lb, g_n, g_ratio = g_cache
     g_beta[:] = -1.0
     n_small = g_small.shape[1]
+    w_r = np.empty(words.size, np.int64)  # per distinct word of a block: its lgw row, count
+    w_c = np.empty(words.size, np.int64)
     for j in range(obj_start.size - 1):
         nu = 0
         for a in range(nact):
@@ -90,19 +92,26 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
         for u in range(nu - 1, 0, -1):
             i = min(int(uniform(rs) * (u + 1)), u)
             used[u], used[i] = used[i], used[u]
+        main = -1  # the largest block's slot, when the object has several
         if nu > 1:
-            # each block's features in feature order, in one pass over the object (a move
-            # takes a block to a category the object does not use: the later blocks keep
-            # the features they had when the object's turn began)
+            # each block's features but the largest's in feature order, in one pass over the
+            # object (a move takes a block to a category the object does not use: the later
+            # blocks keep the features they had when the object's turn began; the largest
+            # block's are, at its turn, the object's features of its category)
+            main = used[0]
             b_start[0] = 0
             for u in range(nu):
                 b_of[used[u]] = u
                 b_fill[u] = b_start[u]
                 b_start[u + 1] = b_start[u] + n_jk[j, used[u]]
+                if n_jk[j, used[u]] > n_jk[j, main]:
+                    main = used[u]
             for i in range(obj_start[j], obj_start[j + 1]):
-                b = b_of[z[i]]
-                blk[b_fill[b]] = i
-                b_fill[b] += 1
+                zi = z[i]
+                if zi != main:
+                    b = b_of[zi]
+                    blk[b_fill[b]] = i
+                    b_fill[b] += 1
         for u in range(nu):
             k = used[u]
             n_blk = n_jk[j, k]
@@ -115,6 +124,19 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
                     n_words += 1
                 for m in range(n_mod):
                     cnt_m[m] = om[j, m]
+            elif k == main:  # the object's counts but the other blocks': the same again, as
+                for t in range(ostart[j], ostart[j + 1]):  # the tokens are sorted by word
+                    cnt[ow[t]] = oc[t]
+                for m in range(n_mod):
+                    cnt_m[m] = om[j, m]
+                for u2 in range(nu):
+                    if used[u2] != main:
+                        for t in range(b_start[u2], b_start[u2 + 1]):
+                            cnt[tok_w[blk[t]]] -= 1
+                            cnt_m[tok_mod[blk[t]]] -= 1
+                for t in range(ostart[j], ostart[j + 1]):
+                    words[n_words] = ow[t]
+                    n_words += cnt[ow[t]] > 0
             else:
                 cnt_m[:] = 0
                 for t in range(b_start[u], b_start[u + 1]):
@@ -138,17 +160,37 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             for a in range(nact):
                 kk = act[a]
                 cand[nc] = kk
-                ll[nc] = 0.0
                 nc += kk == k or n_jk[j, kk] == 0
             fll = 0.0
             for t in range(n_words):
                 w = words[t]
-                cw = cnt[w]
-                r = wrow[word_mod[w]]
-                for c in range(nc):
-                    n = n_wk[w, cand[c]]
-                    ll[c] += lgw[r, n + cw] - lgw[r, n]
-                fll += lgw[r, cw] - lgw[r, 0]
+                w_c[t] = cnt[w]
+                w_r[t] = wrow[word_mod[w]]
+                fll += lgw[w_r[t], w_c[t]] - lgw[w_r[t], 0]
+            # each candidate's word terms summed in word order, four candidates at a time
+            for c0 in range(0, nc - 3, 4):
+                k0, k1, k2, k3 = cand[c0], cand[c0 + 1], cand[c0 + 2], cand[c0 + 3]
+                a0 = a1 = a2 = a3 = 0.0
+                for t in range(n_words):
+                    w = words[t]
+                    r = w_r[t]
+                    cw = w_c[t]
+                    n = n_wk[w, k0]
+                    a0 += lgw[r, n + cw] - lgw[r, n]
+                    n = n_wk[w, k1]
+                    a1 += lgw[r, n + cw] - lgw[r, n]
+                    n = n_wk[w, k2]
+                    a2 += lgw[r, n + cw] - lgw[r, n]
+                    n = n_wk[w, k3]
+                    a3 += lgw[r, n + cw] - lgw[r, n]
+                ll[c0], ll[c0 + 1], ll[c0 + 2], ll[c0 + 3] = a0, a1, a2, a3
+            for c in range(nc - nc % 4, nc):
+                kk = cand[c]
+                a0 = 0.0
+                for t in range(n_words):
+                    n = n_wk[words[t], kk]
+                    a0 += lgw[w_r[t], n + w_c[t]] - lgw[w_r[t], n]
+                ll[c] = a0
             for m in range(n_mod):
                 cm = cnt_m[m]
                 if cm > 0:
@@ -204,6 +246,10 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             # put it back, in category kk
             if kk != k and whole:
                 z[obj_start[j]:obj_start[j + 1]] = kk
+            elif kk != k and k == main:
+                for i in range(obj_start[j], obj_start[j + 1]):
+                    if z[i] == k:
+                        z[i] = kk
             elif kk != k:
                 for t in range(b_start[u], b_start[u + 1]):
                     z[blk[t]] = kk
