@@ -168,20 +168,23 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
                 w_r[t] = wrow[word_mod[w]]
                 fll += lgw[w_r[t], w_c[t]] - lgw[w_r[t], 0]
             # each candidate's word terms summed in word order, four candidates at a time
+            # (unsigned indices: counts are never negative, and numba then leaves out the
+            # wrap-around of negative ones)
             for c0 in range(0, nc - 3, 4):
-                k0, k1, k2, k3 = cand[c0], cand[c0 + 1], cand[c0 + 2], cand[c0 + 3]
+                k0, k1 = np.uint64(cand[c0]), np.uint64(cand[c0 + 1])
+                k2, k3 = np.uint64(cand[c0 + 2]), np.uint64(cand[c0 + 3])
                 a0 = a1 = a2 = a3 = 0.0
                 for t in range(n_words):
-                    w = words[t]
-                    r = w_r[t]
-                    cw = w_c[t]
-                    n = n_wk[w, k0]
+                    w = np.uint64(words[t])
+                    r = np.uint64(w_r[t])
+                    cw = np.uint64(w_c[t])
+                    n = np.uint64(n_wk[w, k0])
                     a0 += lgw[r, n + cw] - lgw[r, n]
-                    n = n_wk[w, k1]
+                    n = np.uint64(n_wk[w, k1])
                     a1 += lgw[r, n + cw] - lgw[r, n]
-                    n = n_wk[w, k2]
+                    n = np.uint64(n_wk[w, k2])
                     a2 += lgw[r, n + cw] - lgw[r, n]
-                    n = n_wk[w, k3]
+                    n = np.uint64(n_wk[w, k3])
                     a3 += lgw[r, n + cw] - lgw[r, n]
                 ll[c0], ll[c0 + 1], ll[c0 + 2], ll[c0 + 3] = a0, a1, a2, a3
             for c in range(nc - nc % 4, nc):
