@@ -38,17 +38,30 @@ from shared.model.jit import njit
 
 
 @njit(cache=True)
-def _add(j, m, w, k, sign, n_jk, n_wk, n_km, n_k, inv, vsz, alpha):
+def _add(j, m, w, k, sign, n_jk, n_wk, n_km, n_k, inv, rec, drow):
+    """One token of object j, modality m, word w in or out (sign) of category k. Indices are
+    unsigned: numba adds a wrap-around of negative indices to every signed one."""
+    j, m, w, k = np.uint64(j), np.uint64(m), np.uint64(w), np.uint64(k)
     n_jk[j, k] += sign
     n_wk[w, k] += sign
     n_km[k, m] += sign
     n_k[k] += sign
-    inv[m, k] = 1.0 / (n_km[k, m] + vsz[m] * alpha[m])
+    inv[m, k] = rec[np.uint64(drow[m]), np.uint64(n_km[k, m])]
+
+
+@njit(cache=True)
+def reciprocal_tables(values, n_max):
+    """Rows of 1 / (n + v), n = 0..n_max, one per distinct value: ``lgamma_tables``'s rows."""
+    table, row = lgamma_tables(values, n_max)
+    for m in range(values.size):
+        for n in range(n_max + 1):
+            table[row[m], n] = 1.0 / (n + values[m])
+    return table
 
 
 @njit(cache=True)
 def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nact,
-                beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs):
+                beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs, rec, drow):
     """One pass over all tokens: p(k) ∝ (n_jk + lam beta_k) f^m_k(w); new ∝ lam beta_u / V^m.
     Returns the new number of live categories (-1 if the slot capacity was exhausted).
 
@@ -72,7 +85,7 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
         am = alpha[m]
         held = dirty >= 0 and k == kd and j == pj and w == pw  # counts still include token i
         if not held:
-            _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+            _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
             if fj == j:
                 obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
             if n_k[k] == 0:
@@ -87,9 +100,10 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
                         obj_f[a] = n_jk[j, kk] + lam * beta[kk]
                     fj = j
                 acc = 0.0
+                uw, um = np.uint64(w), np.uint64(m)
                 for a in range(nact):
-                    kk = act[a]
-                    pa = obj_f[a] * (n_wk[w, kk] + am) * inv[m, kk]
+                    kk = np.uint64(act[a])
+                    pa = obj_f[a] * (n_wk[uw, kk] + am) * inv[um, kk]
                     p[a] = pa
                     acc += pa
                     cum[a] = acc
@@ -126,17 +140,17 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
                 rs[0] = s
                 return -1
             if held:
-                _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+                _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
             k = new_slot(n_k, act, nact, beta, beta_u, gamma)
             nact += 1
             dirty = -1
             fj = -1
         elif held:
             if act[a] != k:
-                _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+                _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
                 obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
                 k = act[a]
-                _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+                _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
                 obj_f[a] = n_jk[j, k] + lam * beta[k]
             z[i] = k
             kd = k
@@ -144,7 +158,7 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
         else:
             k = act[a]
         z[i] = k
-        _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
+        _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
         if fj == j:
             obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
         kd = k
@@ -191,10 +205,12 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
             inv[m, k] = 1.0 / (vsz[m] * alpha[m])
     tok_per_mod = np.zeros(n_mod, np.int64)
     for i in range(z.size):
-        _add(tok_obj[i], tok_mod[i], tok_w[i], z[i], 1, n_jk, n_wk, n_km, n_k, inv, vsz, alpha)
         tok_per_mod[tok_mod[i]] += 1
     lgw, wrow = lgamma_tables(alpha, tok_per_mod.max())
     lgd, drow = lgamma_tables(vsz * alpha, tok_per_mod.max())
+    rec = reciprocal_tables(vsz * alpha, tok_per_mod.max())
+    for i in range(z.size):
+        _add(tok_obj[i], tok_mod[i], tok_w[i], z[i], 1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
     act = np.empty(kc, np.int64)
     nact = 0
     beta = np.zeros(kc)
@@ -224,7 +240,7 @@ def run_chain(seed, obj_start, tok_obj, tok_mod, tok_w, word_mod, vsz, alpha, z0
     best = (z.copy(), beta.copy(), beta_u[0], lam, gamma)
     for it in range(n_iter):
         nact = token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nact,
-                           beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs)
+                           beta, beta_u, lam, gamma, vsz, alpha, p, cum, pos, rs, rec, drow)
         if nact < 0:
             return np.empty(0, np.int64), beta, 0.0, lam, gamma, -np.inf, trace, mains, states
         if use_blocks:
