@@ -11,9 +11,11 @@ Speed without changing the sampler: the tokens of one (object, word) are consecu
 between two of them the conditional p(k) changes only in the one or two categories the previous
 token left and joined, so p is updated in place instead of recomputed (and its running
 cumulative sum only from the first changed entry; not at all when the token leaves the category
-the previous one joined). The block move and the likelihood (`shared.model.gibbs_moves`) use
-tables of lgamma(n + a) for integer counts n. Every value is computed by the same expression as
-a direct evaluation, so a seed gives the same chain as the plain sampler.
+the previous one joined). 1 / (n + V alpha) comes from a table. The block move
+(`shared.model.gibbs_blocks`) and the likelihood (`shared.model.gibbs_moves`) use tables of
+lgamma(n + a) for integer counts n. Every value is computed by the same expression as a direct
+evaluation, so a seed gives the same chain as the plain sampler. Hot loops index with unsigned
+integers: numba adds a wrap-around of negative indices to every signed index.
 """
 
 from __future__ import annotations
@@ -24,16 +26,8 @@ import numpy as np
 
 from shared.model.concentration import resample_gamma, resample_lambda
 from shared.model.fastrng import new_state, step
-from shared.model.gibbs_moves import (
-    block_cache,
-    block_sweep,
-    joint_loglik,
-    kill_slot,
-    lgamma_tables,
-    new_slot,
-    object_words,
-    sample_beta,
-)
+from shared.model.gibbs_blocks import block_cache, block_sweep, object_words
+from shared.model.gibbs_moves import joint_loglik, kill_slot, lgamma_tables, new_slot, sample_beta
 from shared.model.jit import njit
 
 
@@ -84,23 +78,23 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
         j, m, w, k = tok_obj[i], tok_mod[i], tok_w[i], z[i]
         am = alpha[m]
         held = dirty >= 0 and k == kd and j == pj and w == pw  # counts still include token i
+        uj, um, uw, uk = np.uint64(j), np.uint64(m), np.uint64(w), np.uint64(k)
         if not held:
             _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
             if fj == j:
-                obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
-            if n_k[k] == 0:
+                obj_f[pos[uk]] = n_jk[uj, uk] + lam * beta[uk]
+            if n_k[uk] == 0:
                 nact = kill_slot(k, act, nact, beta, beta_u)
                 dirty = -1
                 fj = -1
             if dirty < 0 or j != pj or w != pw:
                 if fj != j:
                     for a in range(nact):
-                        kk = act[a]
+                        kk = np.uint64(act[a])
                         pos[kk] = a
-                        obj_f[a] = n_jk[j, kk] + lam * beta[kk]
+                        obj_f[a] = n_jk[uj, kk] + lam * beta[kk]
                     fj = j
                 acc = 0.0
-                uw, um = np.uint64(w), np.uint64(m)
                 for a in range(nact):
                     kk = np.uint64(act[a])
                     pa = obj_f[a] * (n_wk[uw, kk] + am) * inv[um, kk]
@@ -114,26 +108,27 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
                 pw = w
             else:
                 if kd >= 0:
-                    a = pos[kd]
-                    p[a] = obj_f[a] * (n_wk[w, kd] + am) * inv[m, kd]
+                    ukd = np.uint64(kd)
+                    a = pos[ukd]
+                    p[np.uint64(a)] = obj_f[np.uint64(a)] * (n_wk[uw, ukd] + am) * inv[um, ukd]
                     dirty = min(dirty, a)
-                a = pos[k]
-                p[a] = obj_f[a] * (n_wk[w, k] + am) * inv[m, k]
+                a = pos[uk]
+                p[np.uint64(a)] = obj_f[np.uint64(a)] * (n_wk[uw, uk] + am) * inv[um, uk]
                 dirty = min(dirty, a)
                 n = nact + 1
-                acc = cum[dirty - 1] if dirty > 0 else 0.0
+                acc = cum[np.uint64(dirty - 1)] if dirty > 0 else 0.0
                 for a in range(dirty, n):
-                    acc += p[a]
-                    cum[a] = acc
+                    acc += p[np.uint64(a)]
+                    cum[np.uint64(a)] = acc
                 dirty = n
         n = nact + 1
         s, x = step(s)
-        u = x * cum[n - 1]
+        u = x * cum[np.uint64(n - 1)]
         # most tokens stay: test the old category's interval before searching from 0
-        a = pos[k] if n_k[k] > 0 else n - 1
-        if not (cum[a] > u and (a == 0 or cum[a - 1] <= u)):
+        a = pos[uk] if n_k[uk] > 0 else n - 1
+        if not (cum[np.uint64(a)] > u and (a == 0 or cum[np.uint64(a - 1)] <= u)):
             a = 0
-            while a < n - 1 and not u < cum[a]:
+            while a < n - 1 and not u < cum[np.uint64(a)]:
                 a += 1
         if a == nact:
             if nact >= kc:
@@ -146,21 +141,23 @@ def token_sweep(tok_obj, tok_mod, tok_w, z, n_jk, n_wk, n_km, n_k, inv, act, nac
             dirty = -1
             fj = -1
         elif held:
-            if act[a] != k:
+            if act[np.uint64(a)] != k:
                 _add(j, m, w, k, -1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
-                obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
-                k = act[a]
+                obj_f[pos[uk]] = n_jk[uj, uk] + lam * beta[uk]
+                k = act[np.uint64(a)]
+                uk = np.uint64(k)
                 _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
-                obj_f[a] = n_jk[j, k] + lam * beta[k]
+                obj_f[np.uint64(a)] = n_jk[uj, uk] + lam * beta[uk]
             z[i] = k
             kd = k
             continue
         else:
-            k = act[a]
+            k = act[np.uint64(a)]
         z[i] = k
         _add(j, m, w, k, 1, n_jk, n_wk, n_km, n_k, inv, rec, drow)
         if fj == j:
-            obj_f[pos[k]] = n_jk[j, k] + lam * beta[k]
+            uk = np.uint64(k)
+            obj_f[pos[uk]] = n_jk[uj, uk] + lam * beta[uk]
         kd = k
     rs[0] = s
     return nact
