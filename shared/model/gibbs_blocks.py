@@ -60,9 +60,10 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
     w_c = np.empty(words.size, np.int64)
     for j in range(obj_start.size - 1):
         nu = 0
+        uj = np.uint64(j)
         for a in range(nact):
             used[nu] = act[a]
-            nu += n_jk[j, act[a]] > 0
+            nu += n_jk[uj, np.uint64(act[a])] > 0
         # a uniformly random order of j's blocks: the slot order in `act` follows the labels,
         # which the moves change, and such a scan would not leave the posterior invariant
         for u in range(nu - 1, 0, -1):
@@ -136,7 +137,7 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
             for a in range(nact):
                 kk = act[a]
                 cand[nc] = kk
-                nc += kk == k or n_jk[j, kk] == 0
+                nc += kk == k or n_jk[uj, np.uint64(kk)] == 0
             fll = 0.0
             for t in range(n_words):
                 w = words[t]
@@ -164,18 +165,20 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
                     a3 += lgw[r, n + cw] - lgw[r, n]
                 ll[c0], ll[c0 + 1], ll[c0 + 2], ll[c0 + 3] = a0, a1, a2, a3
             for c in range(nc - nc % 4, nc):
-                kk = cand[c]
+                kk = np.uint64(cand[c])
                 a0 = 0.0
                 for t in range(n_words):
-                    n = n_wk[words[t], kk]
-                    a0 += lgw[w_r[t], n + w_c[t]] - lgw[w_r[t], n]
+                    n = np.uint64(n_wk[np.uint64(words[t]), kk])
+                    r = np.uint64(w_r[t])
+                    a0 += lgw[r, n + np.uint64(w_c[t])] - lgw[r, n]
                 ll[c] = a0
             for m in range(n_mod):
-                cm = cnt_m[m]
+                cm = np.uint64(cnt_m[m])
                 if cm > 0:
-                    r = drow[m]
+                    r = np.uint64(drow[m])
+                    um = np.uint64(m)
                     for c in range(nc):
-                        n = n_km[cand[c], m]
+                        n = np.uint64(n_km[np.uint64(cand[c]), um])
                         ll[c] -= lgd[r, n + cm] - lgd[r, n]
                     fll -= lgd[r, cm] - lgd[r, 0]
             # A category holding no feature but the block's is a new one: its stick b U (U:
