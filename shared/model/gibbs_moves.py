@@ -75,6 +75,13 @@ def joint_loglik(n_jk, n_wk, n_km, act, nact, beta, lam, word_mod, vsz, lgw, wro
             if n > 0:
                 r = wrow[word_mod[w]]
                 ll += lgw[r, n] - lgw[r, 0]
+    # lgamma(lam beta_k) per live category, lgamma(lam) once and lgamma(lam + n_j) for the
+    # last object size met (objects often have one size): the very values, computed less often
+    lg_b = np.empty(nact)
+    for a in range(nact):
+        lg_b[a] = math.lgamma(lam * beta[act[a]])
+    lg_lam = math.lgamma(lam)
+    last_n, lg_last = -1, 0.0
     for j in range(n_jk.shape[0]):
         n_j = 0
         for a in range(nact):
@@ -82,8 +89,10 @@ def joint_loglik(n_jk, n_wk, n_km, act, nact, beta, lam, word_mod, vsz, lgw, wro
             c = n_jk[np.uint64(j), k]
             if c > 0:
                 n_j += c
-                ll += math.lgamma(lam * beta[k] + c) - math.lgamma(lam * beta[k])
-        ll += math.lgamma(lam) - math.lgamma(lam + n_j)
+                ll += math.lgamma(lam * beta[k] + c) - lg_b[a]
+        if n_j != last_n:
+            last_n, lg_last = n_j, math.lgamma(lam + n_j)
+        ll += lg_lam - lg_last
     return ll
 
 
