@@ -26,8 +26,15 @@ import numpy as np
 
 from shared.model.concentration import resample_gamma, resample_lambda
 from shared.model.fastrng import new_state, step
-from shared.model.gibbs_blocks import block_cache, block_sweep, object_words
-from shared.model.gibbs_moves import joint_loglik, kill_slot, lgamma_tables, new_slot, sample_beta
+from shared.model.gibbs_blocks import block_cache, block_sweep
+from shared.model.gibbs_moves import (
+    joint_loglik,
+    kill_slot,
+    lgamma_tables,
+    new_slot,
+    object_words,
+    sample_beta,
+)
 from shared.model.jit import njit
 
 

@@ -1,5 +1,5 @@
 """The MHDP sampler's block move (see `shared.model.gibbs`): all of an object's features of
-one category relabelled at once, and the work arrays it needs."""
+one category relabelled at once, and the cache it needs."""
 
 from __future__ import annotations
 
@@ -8,27 +8,8 @@ import math
 import numpy as np
 
 from shared.model.fastrng import uniform
-from shared.model.gibbs_moves import kill_slot, new_slot
+from shared.model.gibbs_moves import kill_slot, new_slot, sample_log
 from shared.model.jit import njit
-
-
-@njit(cache=True)
-def _sample_log(lp: np.ndarray, n: int, rs: np.ndarray) -> int:
-    mx = lp[0]
-    for i in range(1, n):
-        mx = max(mx, lp[i])
-    total = 0.0
-    for i in range(n):
-        d = lp[i] - mx
-        lp[i] = math.exp(d) if d > -746.0 else 0.0  # exp is exactly 0 below -745.14
-        total += lp[i]
-    u = uniform(rs) * total
-    acc = 0.0
-    for i in range(n):
-        acc += lp[i]
-        if u < acc:
-            return i
-    return n - 1
 
 
 @njit(cache=True)
@@ -144,10 +125,38 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
                 w_c[t] = cnt[w]
                 w_r[t] = wrow[word_mod[w]]
                 fll += lgw[w_r[t], w_c[t]] - lgw[w_r[t], 0]
-            # each candidate's word terms summed in word order, four candidates at a time
+            # each candidate's word terms summed in word order, eight candidates at a time
             # (unsigned indices: counts are never negative, and numba then leaves out the
             # wrap-around of negative ones)
-            for c0 in range(0, nc - 3, 4):
+            for c0 in range(0, nc - 7, 8):
+                k0, k1 = np.uint64(cand[c0]), np.uint64(cand[c0 + 1])
+                k2, k3 = np.uint64(cand[c0 + 2]), np.uint64(cand[c0 + 3])
+                k4, k5 = np.uint64(cand[c0 + 4]), np.uint64(cand[c0 + 5])
+                k6, k7 = np.uint64(cand[c0 + 6]), np.uint64(cand[c0 + 7])
+                a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = 0.0
+                for t in range(n_words):
+                    w = np.uint64(words[t])
+                    r = np.uint64(w_r[t])
+                    cw = np.uint64(w_c[t])
+                    n = np.uint64(n_wk[w, k0])
+                    a0 += lgw[r, n + cw] - lgw[r, n]
+                    n = np.uint64(n_wk[w, k1])
+                    a1 += lgw[r, n + cw] - lgw[r, n]
+                    n = np.uint64(n_wk[w, k2])
+                    a2 += lgw[r, n + cw] - lgw[r, n]
+                    n = np.uint64(n_wk[w, k3])
+                    a3 += lgw[r, n + cw] - lgw[r, n]
+                    n = np.uint64(n_wk[w, k4])
+                    a4 += lgw[r, n + cw] - lgw[r, n]
+                    n = np.uint64(n_wk[w, k5])
+                    a5 += lgw[r, n + cw] - lgw[r, n]
+                    n = np.uint64(n_wk[w, k6])
+                    a6 += lgw[r, n + cw] - lgw[r, n]
+                    n = np.uint64(n_wk[w, k7])
+                    a7 += lgw[r, n + cw] - lgw[r, n]
+                ll[c0], ll[c0 + 1], ll[c0 + 2], ll[c0 + 3] = a0, a1, a2, a3
+                ll[c0 + 4], ll[c0 + 5], ll[c0 + 6], ll[c0 + 7] = a4, a5, a6, a7
+            for c0 in range(nc - nc % 8, nc - 3, 4):
                 k0, k1 = np.uint64(cand[c0]), np.uint64(cand[c0 + 1])
                 k2, k3 = np.uint64(cand[c0 + 2]), np.uint64(cand[c0 + 3])
                 a0 = a1 = a2 = a3 = 0.0
@@ -217,7 +226,7 @@ def block_sweep(obj_start, tok_mod, tok_w, word_mod, z, n_jk, n_wk, n_km, n_k, i
                           - math.lgamma(lb) + fll)
                 fresh = nc
                 nc += 1
-            c = _sample_log(lp, nc, rs)
+            c = sample_log(lp, nc, rs)
             if c == fresh:
                 kk = new_slot(n_k, act, nact, beta, beta_u, gamma)
                 beta_u[0] += beta[kk] - b_new
@@ -254,30 +263,3 @@ def block_cache(kc, n_small=24):
     """Work arrays of ``block_sweep``'s cache of lgamma(lam b + n) - lgamma(lam b) per slot."""
     return (np.empty((kc, n_small)), np.empty(kc), np.empty(kc), np.zeros(kc, np.int64),
             np.empty(kc))
-
-
-@njit(cache=True)
-def object_words(obj_start, tok_w, tok_mod, n_mod, n_words):
-    """Each object's distinct words in order of first occurrence with their counts, and its
-    features per modality: (words, counts, start (objects + 1), per_modality (objects, n_mod));
-    object j's are words[start[j]:start[j + 1]]."""
-    n_obj = obj_start.size - 1
-    cnt = np.zeros(n_words, np.int64)
-    ow = np.empty(tok_w.size, np.int64)
-    oc = np.empty(tok_w.size, np.int64)
-    ostart = np.zeros(n_obj + 1, np.int64)
-    om = np.zeros((n_obj, n_mod), np.int64)
-    nw = 0
-    for j in range(n_obj):
-        for i in range(obj_start[j], obj_start[j + 1]):
-            w = tok_w[i]
-            if cnt[w] == 0:
-                ow[nw] = w
-                nw += 1
-            cnt[w] += 1
-            om[j, tok_mod[i]] += 1
-        for t in range(ostart[j], nw):
-            oc[t] = cnt[ow[t]]
-            cnt[ow[t]] = 0
-        ostart[j + 1] = nw
-    return ow, oc, ostart, om

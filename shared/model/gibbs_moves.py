@@ -1,6 +1,7 @@
 """The MHDP sampler's moves besides the token sweep and the block move (see
 `shared.model.gibbs`, `shared.model.gibbs_blocks`): beta and the table counts, the joint
-log-likelihood, category slots, and the lgamma tables for integer counts."""
+log-likelihood, category slots, a draw from log weights, the lgamma tables for integer counts
+and the objects' word counts."""
 
 from __future__ import annotations
 
@@ -8,8 +9,28 @@ import math
 
 import numpy as np
 
-from shared.model.fastrng import step
+from shared.model.fastrng import step, uniform
 from shared.model.jit import njit
+
+
+@njit(cache=True)
+def sample_log(lp: np.ndarray, n: int, rs: np.ndarray) -> int:
+    """An index drawn with weights exp(lp[:n]) (lp is overwritten)."""
+    mx = lp[0]
+    for i in range(1, n):
+        mx = max(mx, lp[i])
+    total = 0.0
+    for i in range(n):
+        d = lp[i] - mx
+        lp[i] = math.exp(d) if d > -746.0 else 0.0  # exp is exactly 0 below -745.14
+        total += lp[i]
+    u = uniform(rs) * total
+    acc = 0.0
+    for i in range(n):
+        acc += lp[i]
+        if u < acc:
+            return i
+    return n - 1
 
 
 @njit(cache=True)
@@ -116,3 +137,30 @@ def lgamma_tables(values, n_max):
         for n in range(n_max + 1):
             table[r, n] = math.lgamma(n + values[first[r]])
     return table, row
+
+
+@njit(cache=True)
+def object_words(obj_start, tok_w, tok_mod, n_mod, n_words):
+    """Each object's distinct words in order of first occurrence with their counts, and its
+    features per modality: (words, counts, start (objects + 1), per_modality (objects, n_mod));
+    object j's are words[start[j]:start[j + 1]]."""
+    n_obj = obj_start.size - 1
+    cnt = np.zeros(n_words, np.int64)
+    ow = np.empty(tok_w.size, np.int64)
+    oc = np.empty(tok_w.size, np.int64)
+    ostart = np.zeros(n_obj + 1, np.int64)
+    om = np.zeros((n_obj, n_mod), np.int64)
+    nw = 0
+    for j in range(n_obj):
+        for i in range(obj_start[j], obj_start[j + 1]):
+            w = tok_w[i]
+            if cnt[w] == 0:
+                ow[nw] = w
+                nw += 1
+            cnt[w] += 1
+            om[j, tok_mod[i]] += 1
+        for t in range(ostart[j], nw):
+            oc[t] = cnt[ow[t]]
+            cnt[ow[t]] = 0
+        ostart[j + 1] = nw
+    return ow, oc, ostart, om
