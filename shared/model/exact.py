@@ -7,7 +7,10 @@ modalities independent given k. Then
     I(k; X^A) = (1/K) sum_k sum_x P(x | k) [log P(x | k) - log (1/K) sum_k' P(x | k')],
 
 summed over every joint count vector x (the product over m in A of the compositions of N^m into
-V^m parts). Only for small cases: the number of outcomes is bounded by ``max_outcomes``.
+V^m parts). About the category c of a feature (P(c | k) = w_kc, the estimator's default target):
+
+    I(c; X^A) = H(c) - sum_x P(x) H(c | x),   P(c | x) = sum_k P(x | k) w_kc / sum_k P(x | k).
+ Only for small cases: the number of outcomes is bounded by ``max_outcomes``.
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 from scipy.special import gammaln, logsumexp
 
 from shared.model.errors import ModelError
-from shared.model.infogain import check_n_features, check_stochastic
+from shared.model.infogain import check_n_features, check_stochastic, check_target
 
 
 def compositions(n: int, v: int) -> np.ndarray:
@@ -43,8 +46,10 @@ def _log_multinomial(counts: np.ndarray, p: np.ndarray) -> np.ndarray:
     return log_coef[None, :] + terms.sum(axis=2)
 
 
-def exact_information_gain(particles, phis, n_features, max_outcomes: int = 2_000_000) -> float:
-    """I(k; X^A) in nats, k uniform over the rows of `particles` (K, C+1).
+def exact_information_gain(particles, phis, n_features, max_outcomes: int = 2_000_000,
+                           target: str = "particle") -> float:
+    """I(k; X^A) (target "particle") or I(c; X^A) (target "category") in nats, k uniform over
+    the rows of `particles` (K, C+1).
 
     `phis`: one (C+1, V) array or a sequence of them (the modalities of A, observed jointly);
     `n_features`: an int or one int per modality.
@@ -75,14 +80,23 @@ def exact_information_gain(particles, phis, n_features, max_outcomes: int = 2_00
         ll = _log_multinomial(compositions(n, phi.shape[1]), particles @ phi)
         joint = (joint[:, :, None] + ll[:, None, :]).reshape(k, -1)
     log_marginal = logsumexp(joint, axis=0) - math.log(k)
+    if check_target(target) == "category":
+        post = np.exp(joint - logsumexp(joint, axis=0)[None, :]).T @ particles  # (x, C+1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h_post = -np.where(post > 0, post * np.log(post), 0.0).sum(axis=1)
+        prior = particles.mean(axis=0)
+        h0 = -float(np.sum(prior[prior > 0] * np.log(prior[prior > 0])))
+        return h0 - float(np.exp(log_marginal) @ h_post)
     prob = np.exp(joint)
     with np.errstate(invalid="ignore"):
         integrand = np.where(prob > 0, prob * (joint - log_marginal[None, :]), 0.0)
     return float(integrand.sum() / k)
 
 
-def exact_set_function(particles, phis: Sequence[np.ndarray], n_features: Sequence[int]):
-    """f(A) = I(k; X^A) for index subsets A of `phis`, memoised (for submodularity checks)."""
+def exact_set_function(particles, phis: Sequence[np.ndarray], n_features: Sequence[int],
+                       target: str = "particle"):
+    """f(A) = I(k; X^A) (or I(c; X^A)) for index subsets A of `phis`, memoised (for
+    submodularity checks)."""
     cache: dict[frozenset, float] = {}
 
     def f(subset) -> float:
@@ -90,7 +104,8 @@ def exact_set_function(particles, phis: Sequence[np.ndarray], n_features: Sequen
         if key not in cache:
             idx = sorted(key)
             cache[key] = exact_information_gain(
-                particles, [phis[i] for i in idx], [n_features[i] for i in idx]) if idx else 0.0
+                particles, [phis[i] for i in idx], [n_features[i] for i in idx],
+                target=target) if idx else 0.0
         return cache[key]
 
     return f

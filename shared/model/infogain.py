@@ -42,11 +42,22 @@ import numpy as np
 
 from shared.model.cores import kernel_threads
 from shared.model.errors import ModelError
-from shared.model.ig_kernels import EDGE_COUNT_MAX_BINS, eq3_terms, log_transposed, mixture_counts
+from shared.model.ig_kernels import (
+    EDGE_COUNT_MAX_BINS,
+    category_entropies,
+    eq3_terms,
+    log_transposed,
+    mixture_counts,
+)
 from shared.model.ig_kernels import mixture as _mixture
 from shared.model.seeds import derive_seed
 
 _ROW_TOL = 1e-6
+# What an information gain is about (METHOD.md section 4): "category", the category c of a
+# feature of the object, whose posterior P(c | X) = E[w | X] is what recognition reports and
+# what the KL to the final state scores; or "particle", the particle k itself (paper eq. 3).
+IG_TARGETS = ("category", "particle")
+DEFAULT_TARGET = "category"
 
 
 @dataclass(frozen=True)
@@ -134,9 +145,23 @@ def _draw_work(k: int, n_cols: int, v: int, n: int) -> int:
     return k * (v * n_cols + (v * n if v <= EDGE_COUNT_MAX_BINS else n + 2 * v))
 
 
+def check_target(target) -> str:
+    if target not in IG_TARGETS:
+        raise ModelError(f"target must be one of {IG_TARGETS}, got {target!r}")
+    return target
+
+
+def _entropy(p: np.ndarray) -> float:
+    p = p[p > 0]
+    return float(-(p * np.log(p)).sum())
+
+
 def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
-                seed: int, distinct=None) -> GainEstimate:
-    """Eq. (3) for the joint observation of `phis` (modality i uses uniform slot i)."""
+                seed: int, distinct=None, target: str = DEFAULT_TARGET) -> GainEstimate:
+    """The gain of the joint observation of `phis` (modality i uses uniform slot i): eq. (3)
+    for target "particle"; for "category", H(c) - (1/K) sum_i H(c | X^[i]) with the posterior
+    after hypothetical observation i the particles reweighted by its likelihood (the same
+    draws and log-likelihood rows as eq. 3)."""
     k = particles.shape[0]
     uniq, own, log_mult = _distinct(particles) if distinct is None else distinct
     if len(uniq) == 1:
@@ -157,20 +182,28 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     c = counts[0] if len(counts) == 1 else np.hstack(counts)
     lp = logps[0] if len(logps) == 1 else np.vstack(logps)
     terms = np.empty(k)
-    with kernel_threads(k * lp.shape[0] * lp.shape[1]):
-        eq3_terms(c, lp, log_mult, own, math.log(k), terms)
+    if target == "category":
+        rows = uniq.astype(np.float32)
+        with kernel_threads(k * lp.shape[1] * (lp.shape[0] + rows.shape[1])):
+            category_entropies(c, lp, log_mult, rows, terms)
+        terms = _entropy(particles.mean(axis=0)) - terms
+    else:
+        with kernel_threads(k * lp.shape[0] * lp.shape[1]):
+            eq3_terms(c, lp, log_mult, own, math.log(k), terms)
     stderr = float(terms.std(ddof=1) / math.sqrt(k)) if k > 1 else float("inf")
     return GainEstimate(float(terms.mean()), stderr)
 
 
 def information_gain(particles, phi_m, n_features, seed: int,
-                     max_particles: int | None = None) -> GainEstimate:
-    """IG of one modality, paper eq. (3). particles (K, C+1), phi_m (C+1, V), N^m features;
-    beyond `max_particles` particles on a subsample (``capped``)."""
+                     max_particles: int | None = None,
+                     target: str = DEFAULT_TARGET) -> GainEstimate:
+    """IG of one modality about `target` (IG_TARGETS). particles (K, C+1), phi_m (C+1, V),
+    N^m features; beyond `max_particles` particles on a subsample (``capped``)."""
+    check_target(target)
     particles = _particles_of(particles, seed, max_particles)
     phi = _check_phi("phi_m", phi_m, particles.shape[1])
     n = check_n_features("n_features", n_features)
-    return _joint_gain(particles, [phi], [n], seed)
+    return _joint_gain(particles, [phi], [n], seed, target=target)
 
 
 # Above this many particles an estimate uses a seeded uniform subsample of this many. Eq. (3)
@@ -221,8 +254,10 @@ def _arrays_for(particles, params, modalities: Iterable[str]):
 
 
 def information_gains(belief_or_particles, params, candidates: Iterable[str],
-                      seed: int, max_particles: int | None = None) -> dict[str, GainEstimate]:
+                      seed: int, max_particles: int | None = None,
+                      target: str = DEFAULT_TARGET) -> dict[str, GainEstimate]:
     """IG_m for every candidate modality, with common random numbers across candidates."""
+    check_target(target)
     particles = _particles_of(belief_or_particles, seed, max_particles)
     cands = list(candidates)
     if len(set(cands)) != len(cands):
@@ -231,13 +266,15 @@ def information_gains(belief_or_particles, params, candidates: Iterable[str],
     if not cands:
         return {}
     distinct = _distinct(particles)
-    return {m: _joint_gain(particles, [phi], [n], seed, distinct)
+    return {m: _joint_gain(particles, [phi], [n], seed, distinct, target)
             for m, phi, n in zip(cands, phis, ns, strict=True)}
 
 
 def set_information_gain(belief_or_particles, params, modalities: Iterable[str],
-                         seed: int, max_particles: int | None = None) -> GainEstimate:
+                         seed: int, max_particles: int | None = None,
+                         target: str = DEFAULT_TARGET) -> GainEstimate:
     """Joint I(z; X^A) for the set A of `modalities` (log-likelihoods add over modalities)."""
+    check_target(target)
     particles = _particles_of(belief_or_particles, seed, max_particles)
     mods = list(modalities)
     if len(set(mods)) != len(mods):
@@ -245,11 +282,12 @@ def set_information_gain(belief_or_particles, params, modalities: Iterable[str],
     if not mods:
         return GainEstimate(0.0, 0.0)
     phis, ns = _arrays_for(particles, params, mods)
-    return _joint_gain(particles, phis, ns, seed)
+    return _joint_gain(particles, phis, ns, seed, target=target)
 
 
 def remaining_divergence(belief, params, seed: int, observed: Iterable[str] | None = None,
-                         max_particles: int | None = None) -> GainEstimate:
+                         max_particles: int | None = None,
+                         target: str = DEFAULT_TARGET) -> GainEstimate:
     """I(z; X^{M \\ O} | X^O): the expected KL from the current posterior to the final one
     (all modalities observed). O defaults to ``belief.observed``. 0 when nothing is left."""
     obs = set(belief.observed if observed is None else observed)
@@ -257,7 +295,7 @@ def remaining_divergence(belief, params, seed: int, observed: Iterable[str] | No
     if unknown:
         raise ModelError(f"observed contains unknown modalities {sorted(unknown)}")
     rest = [m for m in params.modalities if m not in obs]
-    return set_information_gain(belief, params, rest, seed, max_particles)
+    return set_information_gain(belief, params, rest, seed, max_particles, target)
 
 
 def compile_ahead() -> None:
@@ -270,6 +308,7 @@ def compile_ahead() -> None:
     distinct = rng.dirichlet(np.ones(3), size=6)
     repeated = distinct[[0, 0, 0, 0, 1, 1]]
     for parts in (distinct, repeated):
-        for phi in phis:
-            _joint_gain(parts, [phi], [5], 0)
-        _joint_gain(parts, phis, [5, 5], 0)
+        for target in IG_TARGETS:
+            for phi in phis:
+                _joint_gain(parts, [phi], [5], 0, target=target)
+            _joint_gain(parts, phis, [5, 5], 0, target=target)

@@ -1,4 +1,5 @@
-"""Information-gain estimator (paper eq. 3) against exact enumeration, and its properties.
+"""Information-gain estimators (about the category, the default, and about the particle, paper
+eq. 3) against exact enumeration, and their properties.
 
 Estimator cases use a fixed set of Kp distinct particles, each repeated 2000 / Kp times, so the
 estimator's K = 2000 joint samples cover the particle set exactly (its denominator is then the
@@ -43,14 +44,16 @@ CASES = [(0, 10, 5, 4, 8, 1), (2, 6, 6, 3, 12, 1), (1, 16, 6, 4, 6, 1),
          (0, 10, 5, 3, 4, 2), (1, 12, 6, 3, 3, 3)]
 
 
+@pytest.mark.parametrize("target", ["category", "particle"])
 @pytest.mark.parametrize("case", CASES)
-def test_estimate_within_5_percent_of_exact(case):
+def test_estimate_within_5_percent_of_exact(case, target):
     mseed, kp, c1, v, n, n_mod = case
     w, phis = _model(mseed, kp, c1, v, n_mod)
-    exact = exact_information_gain(w, phis, n)
+    exact = exact_information_gain(w, phis, n, target=target)
     params = _params(phis, [n] * n_mod)
     parts = np.repeat(w, K // kp, axis=0)
-    ests = [set_information_gain(parts, params, params.modalities, seed=s) for s in range(32)]
+    ests = [set_information_gain(parts, params, params.modalities, seed=s, target=target)
+            for s in range(32)]
     values = np.array([e.value for e in ests])
     # one estimate's spread at K = 2000 is ~2-3 % here: its RMS error over 32 seeds must be
     # within 5 %, the mean (the estimator's bias) within 1.5 %
@@ -70,13 +73,14 @@ def test_single_modality_entry_points_agree_with_set_version():
     assert a == b == c
 
 
-def test_particles_drawn_uniformly_from_the_set():
+@pytest.mark.parametrize("target", ["category", "particle"])
+def test_particles_drawn_uniformly_from_the_set(target):
     w, phis = _model(0, 10, 5, 4, 1)
-    exact = exact_information_gain(w, phis, 8)
+    exact = exact_information_gain(w, phis, 8, target=target)
     values = []
     for s in range(8):
         idx = np.random.default_rng(100 + s).integers(0, len(w), K)
-        values.append(information_gain(w[idx], phis[0], 8, seed=s).value)
+        values.append(information_gain(w[idx], phis[0], 8, seed=s, target=target).value)
     assert abs(np.mean(values) - exact) <= 0.05 * exact
 
 
@@ -130,6 +134,57 @@ def test_common_random_numbers_across_candidates():
     assert np.std(crn_gaps) < 0.5 * np.std(indep_gaps)
 
 
+def test_exact_category_gain_is_monotone_on_random_models():
+    checked = 0
+    for s in range(6):
+        w, phis = _model(s, 6, 4, 3, 4, a_w=0.5, a_phi=0.5)
+        f = exact_set_function(w, phis, [2, 3, 2, 3], target="category")
+        subsets = [frozenset(c) for r in range(4) for c in itertools.combinations(range(4), r)]
+        for a in subsets:
+            for m in set(range(4)) - a:
+                assert f(a | {m}) >= f(a) - 1e-12
+                checked += 1
+    assert checked == 6 * 32
+
+
+def _expected_kl_to_final(w, phis, ns, first):
+    """E_x KL(P(c | x_all) || P(c | x_first)) by enumeration: the experiment's score of
+    observing modality `first` before the others, in expectation under the model."""
+    from scipy.special import logsumexp
+
+    from shared.model.exact import _log_multinomial
+
+    lls = [_log_multinomial(compositions(n, phi.shape[1]), w @ phi)
+           for phi, n in zip(phis, ns, strict=True)]
+    joint = lls[0][:, :, None] + lls[1][:, None, :]  # (K, x0, x1)
+    k = w.shape[0]
+    p_x = np.exp(logsumexp(joint, axis=0) - np.log(k))
+    post_all = np.einsum("kab,kc->abc", np.exp(joint - logsumexp(joint, axis=0)), w)
+    part = lls[first]
+    post_first = np.exp(part - logsumexp(part, axis=0)).T @ w  # (x_first, C+1)
+    post_first = post_first[:, None, :] if first == 0 else post_first[None, :, :]
+    kl = (post_all * (np.log(post_all) - np.log(post_first))).sum(axis=2)
+    return float((p_x * kl).sum())
+
+
+def test_the_category_gain_is_what_the_kl_to_the_final_state_scores():
+    """Chain rule (METHOD.md section 4): E KL(P(c | X^{m,m'}) || P(c | X^m)) = I(c; X^{m,m'})
+    - I(c; X^m), so the larger category gain leaves the smaller expected KL to the final
+    state. The particle gain obeys the same identity for the particle posterior, not for the
+    category posterior the KL scores: on this model (2 of the first 40 seeds of _model) it
+    ranks the two modalities the other way."""
+    w, phis = _model(2, 8, 4, 3, 2, a_w=0.5, a_phi=0.5)
+    ns = [3, 3]
+    both = exact_information_gain(w, phis, ns, target="category")
+    kl = [_expected_kl_to_final(w, phis, ns, m) for m in (0, 1)]
+    cat = [exact_information_gain(w, phis[m], ns[m], target="category") for m in (0, 1)]
+    part = [exact_information_gain(w, phis[m], ns[m], target="particle") for m in (0, 1)]
+    for m in (0, 1):
+        assert kl[m] == pytest.approx(both - cat[m], abs=1e-10)
+    assert np.argmax(cat) == np.argmin(kl)
+    assert np.argmax(part) != np.argmin(kl)
+
+
 def test_exact_gain_is_monotone_and_submodular_on_random_models():
     checked = 0
     for s in range(6):
@@ -154,7 +209,7 @@ def test_remaining_divergence_is_the_joint_gain_of_the_unobserved():
     belief = SimpleNamespace(particles=parts, observed=("m1",))
     r = remaining_divergence(belief, params, seed=3)
     assert r == set_information_gain(parts, params, ["m0", "m2"], seed=3)
-    exact = exact_information_gain(w, [phis[0], phis[2]], [3, 3])
+    exact = exact_information_gain(w, [phis[0], phis[2]], [3, 3], target="category")
     assert abs(r.value - exact) <= 4 * r.stderr
     done = SimpleNamespace(particles=parts, observed=params.modalities)
     assert remaining_divergence(done, params, seed=3) == GainEstimate(0.0, 0.0)
@@ -205,8 +260,8 @@ def test_unknown_modality_and_bad_params_rejected():
         exact_information_gain(w, phis[0], 400, max_outcomes=1000)
 
 
-def _reference(particles, phi, n, seed):
-    """Plain float64 numpy eq. (3) on the same hypothetical observations."""
+def _reference(particles, phi, n, seed, target):
+    """Plain float64 numpy estimate on the same hypothetical observations."""
     from scipy.special import logsumexp
 
     from shared.model.ig_kernels import mixture_counts
@@ -216,16 +271,21 @@ def _reference(particles, phi, n, seed):
     counts = mixture_counts(particles, phi, _stream_base(seed, 0), n,
                             np.empty((0, 0), dtype=np.float32)).astype(np.float64)
     loglik = counts @ np.log(np.maximum(p, 1e-30)).T
+    if target == "category":
+        post = np.exp(loglik - logsumexp(loglik, axis=1, keepdims=True)) @ particles
+        prior = particles.mean(axis=0)
+        return -(prior * np.log(prior)).sum() + (post * np.log(post)).sum(axis=1).mean()
     terms = np.diag(loglik) - (logsumexp(loglik, axis=1) - np.log(len(particles)))
     return terms.mean()
 
 
+@pytest.mark.parametrize("target", ["category", "particle"])
 @pytest.mark.parametrize("repeat", [1, 40])  # distinct particles / repeated (deduplicated)
-def test_kernel_matches_float64_reference(repeat):
+def test_kernel_matches_float64_reference(repeat, target):
     w, phis = _model(8, 1000 // repeat, 6, 5, 1, a_w=0.5)
     parts = np.repeat(w, repeat, axis=0)
-    got = information_gain(parts, phis[0], 7, seed=4).value
-    assert got == pytest.approx(_reference(parts, phis[0], 7, 4), abs=2e-5)
+    got = information_gain(parts, phis[0], 7, seed=4, target=target).value
+    assert got == pytest.approx(_reference(parts, phis[0], 7, 4, target), abs=2e-5)
 
 
 def test_beyond_the_cap_an_estimate_is_eq3_on_a_seeded_subsample():
