@@ -18,7 +18,15 @@ from pathlib import Path
 from typing import Annotated, Literal, get_args
 
 from shared.config import ConfigError, ServiceConfig
-from shared.limits import COUNT, COUNT_OR_OFF, N_BURNIN, N_SAMPLES, POSITIVE_SECONDS, Policy
+from shared.limits import (
+    COUNT,
+    COUNT_OR_OFF,
+    N_BURNIN,
+    N_SAMPLES,
+    POSITIVE_SECONDS,
+    IgTarget,
+    Policy,
+)
 
 WorldKind = Literal["dataset", "synthetic", "mujoco"]
 WORLDS: tuple[str, ...] = get_args(WorldKind)
@@ -155,6 +163,9 @@ class InferenceConfig:
 @dataclass
 class PlannerConfig:
     policy: Policy = "greedy"
+    # what the gains are about: the category posterior the agent reports ("category") or the
+    # recognition particle of paper eq. (3) ("particle"); shared/model/METHOD.md section 4
+    ig_target: IgTarget = "category"
     budget: Annotated[int, COUNT_OR_OFF] = -1  # actions after the initial ones (-1: no limit)
     # stop when the remaining divergence < this (nats; -1: off)
     stop_threshold: Annotated[float, COUNT_OR_OFF] = -1.0

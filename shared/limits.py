@@ -61,3 +61,5 @@ SHARE = Limit(0, 1, low_inclusive=False)  # a fraction of something, above 0
 
 Policy = Literal["greedy", "lazy_greedy", "random", "cost_aware"]
 POLICIES: tuple[str, ...] = get_args(Policy)
+# what an information gain is about (shared.model.infogain.IG_TARGETS)
+IgTarget = Literal["category", "particle"]

@@ -116,7 +116,8 @@ def run_exp1(args) -> int:
     def one(seed, target):
         cfg = Exp1Config(seed=seed, initial=args.initial, n_samples=args.samples, mhdp=mhdp,
                          weights_source=source, recognition_chains=args.chains,
-                         recognition_burnin=args.burnin, test_from=args.test_from)
+                         recognition_burnin=args.burnin, test_from=args.test_from,
+                         ig_target=args.ig_target)
         results = run(args.data, cfg, progress=not args.quiet)
         if selection is not None:
             results["weight_selection"] = selection
@@ -169,6 +170,9 @@ def register(sub) -> None:
                    help="test observations: data (test/, default) or model (each test object's "
                    "bags drawn from the trained model given its real observations: the check "
                    "where the model is right by construction)")
+    p.add_argument("--ig-target", choices=("category", "particle"), default="category",
+                   help="what the planner's information gains are about: the category "
+                   "posterior the KL scores (default) or the recognition particle (paper eq. 3)")
     p.add_argument("--weights", default="select",
                    help="modality weights: select (default; label-free held-out cross-modal "
                    "likelihood, written to OUT/weights.json), auto (MHDP default), FILE.json, "

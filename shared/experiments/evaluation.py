@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared.model.episode import run_episode
-from shared.model.infogain import information_gains
+from shared.model.infogain import DEFAULT_TARGET, information_gains
 from shared.model.metrics import kl_divergence
 from shared.model.predictive import predictive_pvalue
 from shared.model.recognition import observation_counts, recognize
@@ -125,12 +125,13 @@ def _hindsight_greedy(rec: SubsetRecognizer, initial, remaining, sign: float):
     return tuple(order)
 
 
-def _timed_gains(belief, params, candidates, seed) -> tuple[dict[str, float], list[float]]:
+def _timed_gains(belief, params, candidates, seed,
+                 target: str = DEFAULT_TARGET) -> tuple[dict[str, float], list[float]]:
     """IG of each candidate, one evaluation at a time (timed), same seed as greedy's step 1."""
     out, ms = {}, []
     for m in candidates:
         t0 = time.perf_counter()
-        out[m] = information_gains(belief, params, [m], seed)[m].value
+        out[m] = information_gains(belief, params, [m], seed, target=target)[m].value
         ms.append(1e3 * (time.perf_counter() - t0))
     return out, ms
 
@@ -148,7 +149,8 @@ def predictive_checks(params, belief, bags: Mapping[str, np.ndarray], candidates
 def evaluate_object(params, bags: Mapping[str, np.ndarray], initial: Sequence[str], seed: int,
                     label: int | str, n_samples: int = 1000, n_burnin: int = 50,
                     n_random_orders: int = 0, hindsight: bool = True,
-                    n_chains: int = 1, predictive_draws: int = 0) -> ObjectResult:
+                    n_chains: int = 1, predictive_draws: int = 0,
+                    ig_target: str = DEFAULT_TARGET) -> ObjectResult:
     """Run greedy and lazy greedy from `initial`, and the hindsight/random baselines.
 
     With at most 7 remaining actions all orders are enumerated (the paper's best, worst and
@@ -156,19 +158,22 @@ def evaluate_object(params, bags: Mapping[str, np.ndarray], initial: Sequence[st
     state (`hindsight`, documented approximation) and the random average is over
     `n_random_orders` uniformly drawn orders. `predictive_draws` > 0 adds the posterior
     predictive p-value of every candidate's bag at the initial belief (`predictive_checks`).
+    `ig_target`: what greedy's gains are about (``shared.model.infogain.IG_TARGETS``).
     """
     initial = tuple(initial)
     rec = SubsetRecognizer(params, bags, seed, n_samples, n_burnin, label, n_chains)
     remaining = [m for m in params.modalities if m not in initial]
     ep_seed = derive_seed(seed, "episode", label)
-    kw = dict(seed=ep_seed, n_samples=n_samples, recognize=rec, track_remaining=False)
+    kw = dict(seed=ep_seed, n_samples=n_samples, recognize=rec, track_remaining=False,
+              ig_target=ig_target)
     traces = {p: run_episode(params, lambda m: bags[m], initial, policy=p, **kw)
               for p in ("greedy", "lazy_greedy")}
     kl_steps = {p: rec.kl_path(initial, t.order) for p, t in traces.items()}
     orders = {p: t.order for p, t in traces.items()}
 
     start = rec.belief(initial)
-    gains, ms = _timed_gains(start, params, remaining, derive_seed(ep_seed, 1, "gains"))
+    gains, ms = _timed_gains(start, params, remaining, derive_seed(ep_seed, 1, "gains"),
+                             ig_target)
     ranked = sorted(remaining, key=lambda m: (gains[m], -remaining.index(m)))
     one = {"v_only": rec.kl(initial), "ig_min": rec.kl([*initial, ranked[0]]),
            "ig_mid": rec.kl([*initial, ranked[len(ranked) // 2]]),

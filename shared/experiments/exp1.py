@@ -25,6 +25,7 @@ from tqdm import tqdm
 from shared.data.dataset import load_dataset
 from shared.errors import SaguriError
 from shared.experiments.evaluation import ObjectResult, evaluate_object
+from shared.model.infogain import DEFAULT_TARGET, IG_TARGETS
 from shared.model.metrics import adjusted_rand_index
 from shared.model.mhdp import MHDP
 from shared.model.predictive import draw_observation
@@ -53,6 +54,7 @@ class Exp1Config:
     weights_source: str | None = None  # how mhdp["modality_weights"] was chosen (for results)
     test_from: str = "data"         # "model": test bags replaced by draws from the trained model
     predictive_draws: int = 1000    # replicates per posterior predictive p-value (0: none)
+    ig_target: str = DEFAULT_TARGET  # what the planner's gains are about (IG_TARGETS)
 
     def validate(self, modalities) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -62,6 +64,8 @@ class Exp1Config:
                                   f"{list(modalities)}")
         if len(modalities) < 2:
             raise ExperimentError("need at least two modalities")
+        if self.ig_target not in IG_TARGETS:
+            raise ExperimentError(f"ig_target: one of {IG_TARGETS}, got {self.ig_target!r}")
         if self.test_from not in TEST_SOURCES:
             raise ExperimentError(f"test_from: one of {TEST_SOURCES}, got {self.test_from!r}")
         for name in ("n_samples", "recognition_burnin", "recognition_chains",
@@ -183,7 +187,8 @@ def run_exp1(data_dir, config: Exp1Config | None = None, progress: bool = True) 
                                        n_samples=config.n_samples,
                                        n_burnin=config.recognition_burnin,
                                        n_chains=config.recognition_chains,
-                                       predictive_draws=config.predictive_draws))
+                                       predictive_draws=config.predictive_draws,
+                                       ig_target=config.ig_target))
     final_map = np.array([np.argmax(o.final_posterior) for o in objects])
     results = {
         "experiment": "exp1",

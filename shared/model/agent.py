@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
-from shared.model.infogain import GainEstimate
+from shared.model.infogain import DEFAULT_TARGET, GainEstimate
 from shared.model.planner import EpisodePlanner, recognize_step, remaining_step
 
 
@@ -27,6 +27,7 @@ class PlannerSettings:
     time_budget: float | None = None
     n_samples: int = 1000
     recognize_kwargs: Mapping = field(default_factory=dict)
+    ig_target: str = DEFAULT_TARGET
 
     @classmethod
     def from_config(cls, cfg, recognition=None) -> PlannerSettings:
@@ -38,7 +39,7 @@ class PlannerSettings:
         rec = cfg.planner if recognition is None else recognition
         budget, stop_threshold, time_budget = planner_limits(cfg.planner)
         return cls(cfg.planner.policy, budget, stop_threshold, time_budget, rec.n_samples,
-                   {"n_burnin": rec.n_burnin})
+                   {"n_burnin": rec.n_burnin}, cfg.planner.ig_target)
 
     @property
     def needs_durations(self) -> bool:
@@ -83,7 +84,8 @@ class EpisodeAgent:
         self.planner = EpisodePlanner(
             params, (*initial, *excluded), policy=settings.policy, seed=seed,
             budget=settings.budget, stop_threshold=settings.stop_threshold,
-            durations=durations, time_budget=settings.time_budget, steps_done=steps_done)
+            durations=durations, time_budget=settings.time_budget, steps_done=steps_done,
+            ig_target=settings.ig_target)
 
     @classmethod
     def for_episode(cls, params, settings: PlannerSettings, *, seed: int,
@@ -132,7 +134,8 @@ class EpisodeAgent:
     def decide(self, belief) -> AgentDecision:
         """The next step's decision given the belief after the current step (not recorded:
         call ``record`` with the modality actually observed)."""
-        rem = (remaining_step(self.params, belief, self.seed, self.steps_done, self.observed)
+        rem = (remaining_step(self.params, belief, self.seed, self.steps_done, self.observed,
+                              self.settings.ig_target)
                if self.track_remaining else None)
         d = self.planner.decide(belief, rem)
         ma = self.modality_action

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.model.agent import EpisodeAgent, PlannerSettings
-from shared.model.infogain import GainEstimate
+from shared.model.infogain import DEFAULT_TARGET, GainEstimate
 from shared.model.planner import (
     POLICIES,
     EpisodePlanner,
@@ -69,7 +69,7 @@ def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[
                 budget: int | None = None, stop_threshold: float | None = None,
                 durations: Mapping[str, float] | None = None, time_budget: float | None = None,
                 recognize: Callable | None = None, recognize_kwargs: Mapping | None = None,
-                track_remaining: bool = True) -> EpisodeTrace:
+                track_remaining: bool = True, ig_target: str = DEFAULT_TARGET) -> EpisodeTrace:
     """Observe `initial`, then choose, observe and re-recognise until a stopping condition.
 
     `observe(m)` returns modality m's bag (counts, (V_m,)). `budget`: at most this many actions
@@ -78,7 +78,7 @@ def run_episode(params, observe: Callable[[str], np.ndarray], initial: Sequence[
     defaults to ``shared.model.recognition.recognize``.
     """
     settings = PlannerSettings(policy, budget, stop_threshold, time_budget, n_samples,
-                               dict(recognize_kwargs or {}))
+                               dict(recognize_kwargs or {}), ig_target)
     agent = EpisodeAgent(params, settings, seed=seed, initial=tuple(initial),
                          durations=durations, recognize=recognize,
                          track_remaining=track_remaining)

@@ -258,31 +258,34 @@ def eq3_terms(counts, logp_t, log_mult, own, log_k, out):
             out[i1] = _row_term(r1, own[i1], log_mult, log_k, tmp, bits)
 
 
+# Particles whose log-likelihood is more than 25 nats below the row's largest are left out of a
+# posterior: together under D * 1.4e-11 of its mass (D distinct particles), far below the
+# float32 rounding of the log-likelihoods themselves.
+_NEGLIGIBLE_NATS = np.float32(25.0)
+
+
 @njit(cache=True, fastmath=True)
-def _exp_weights(row, mx, tmp, bits):
-    """tmp[j] = exp(row[j] - mx) (as in ``_sum_exp``); returns their sum."""
-    _sum_exp(row, mx, tmp, bits)
-    scale = bits.view(np.float32)
-    s = np.float32(0.0)
+def _posterior_entropy(row, idx, w_rows, post):
+    """Entropy of the category posterior sum_u exp(row[u]) w_rows[u] / sum_u exp(row[u]).
+    The particles that matter are gathered first (branch-free), so the weighted sum runs over
+    those few rather than all D."""
+    lim = _row_max(row) - _NEGLIGIBLE_NATS
+    n = 0
     for j in range(row.shape[0]):
-        tmp[j] *= scale[j]
-        s += tmp[j]
-    return s
-
-
-@njit(cache=True, fastmath=True)
-def _posterior_entropy(weights, total, w_rows, post):
-    """Entropy of post = sum_u weights[u] w_rows[u] / total (a category distribution)."""
+        idx[n] = j
+        n += 1 if row[j] > lim else 0
+    mx = lim + _NEGLIGIBLE_NATS
     post[:] = 0.0
-    for u in range(w_rows.shape[0]):
-        e = weights[u]
-        if e != 0.0:
-            for c in range(post.shape[0]):
-                post[c] += e * w_rows[u, c]
+    total = 0.0
+    for t in range(n):
+        u = idx[t]
+        e = math.exp(np.float64(row[u] - mx))
+        total += e
+        for c in range(post.shape[0]):
+            post[c] += e * w_rows[u, c]
     h = 0.0
-    inv = 1.0 / total
     for c in range(post.shape[0]):
-        p = post[c] * inv
+        p = post[c] / total
         if p > 0.0:
             h -= p * math.log(p)
     return h
@@ -292,21 +295,17 @@ def _posterior_entropy(weights, total, w_rows, post):
 def category_entropies(counts, logp_t, log_mult, w_rows, out):
     """out[i] = H(c | X^[i]): the entropy of the category posterior after hypothetical
     observation i, sum_u mult_u exp(L[i, u]) w_u / sum_u mult_u exp(L[i, u]) with L = counts @
-    logp_t over the distinct particles u (rows of w_rows, float32). Same row blocks as
-    ``eq3_terms``."""
+    logp_t over the distinct particles u (rows of w_rows). Same row blocks as ``eq3_terms``."""
     k = counts.shape[0]
     d = logp_t.shape[1]
     n_blocks = (k + _ROW_BLOCK - 1) // _ROW_BLOCK
     for blk in prange(n_blocks):
         r0 = np.empty(d, dtype=np.float32)
         r1 = np.empty(d, dtype=np.float32)
-        tmp = np.empty(d, dtype=np.float32)
-        bits = np.empty(d, dtype=np.int32)
-        post = np.empty(w_rows.shape[1], dtype=np.float32)
+        idx = np.empty(d, dtype=np.int64)
+        post = np.empty(w_rows.shape[1])
         for i in range(blk * _ROW_BLOCK, min(k, (blk + 1) * _ROW_BLOCK), 2):
             i1 = min(i + 1, k - 1)
             _row_pair(counts, i, i1, logp_t, log_mult, r0, r1)
-            s = _exp_weights(r0, _row_max(r0), tmp, bits)
-            out[i] = _posterior_entropy(tmp, s, w_rows, post)
-            s = _exp_weights(r1, _row_max(r1), tmp, bits)
-            out[i1] = _posterior_entropy(tmp, s, w_rows, post)
+            out[i] = _posterior_entropy(r0, idx, w_rows, post)
+            out[i1] = _posterior_entropy(r1, idx, w_rows, post)

@@ -183,7 +183,7 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     lp = logps[0] if len(logps) == 1 else np.vstack(logps)
     terms = np.empty(k)
     if target == "category":
-        rows = uniq.astype(np.float32)
+        rows = np.ascontiguousarray(uniq)
         with kernel_threads(k * lp.shape[1] * (lp.shape[0] + rows.shape[1])):
             category_entropies(c, lp, log_mult, rows, terms)
         terms = _entropy(particles.mean(axis=0)) - terms

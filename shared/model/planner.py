@@ -27,7 +27,9 @@ import numpy as np
 from shared.limits import POLICIES
 from shared.model.errors import ModelError
 from shared.model.infogain import (
+    DEFAULT_TARGET,
     GainEstimate,
+    check_target,
     information_gains,
     remaining_divergence,
     set_information_gain,
@@ -61,10 +63,11 @@ def recognize_step(params, observation: Mapping[str, np.ndarray], seed: int, ste
 
 
 def remaining_step(params, belief, seed: int, step: int,
-                   observed: Sequence[str] | None = None) -> GainEstimate:
+                   observed: Sequence[str] | None = None,
+                   target: str = DEFAULT_TARGET) -> GainEstimate:
     """Remaining divergence of the belief after step `step` of the episode seeded `seed`."""
     return remaining_divergence(belief, params, derive_seed(seed, step, "remaining"),
-                                observed=observed)
+                                observed=observed, target=target)
 
 
 @dataclass(frozen=True)
@@ -88,7 +91,8 @@ class EpisodePlanner:
                  policy: str | Sequence[str] = "greedy", seed: int = 0,
                  budget: int | None = None, stop_threshold: float | None = None,
                  durations: Mapping[str, float] | None = None,
-                 time_budget: float | None = None, steps_done: int = 0) -> None:
+                 time_budget: float | None = None, steps_done: int = 0,
+                 ig_target: str = DEFAULT_TARGET) -> None:
         mods = tuple(params.modalities)
         initial = tuple(initial)
         unknown = [m for m in initial if m not in mods]
@@ -113,6 +117,7 @@ class EpisodePlanner:
             time_budget
         if isinstance(steps_done, bool) or not isinstance(steps_done, int) or steps_done < 0:
             raise ModelError(f"steps_done must be an int >= 0, got {steps_done!r}")
+        self.ig_target = check_target(ig_target)
         self.observed: list[str] = list(initial)
         self.n_steps = steps_done  # decisions taken before; seeds derive from the step
         self.elapsed = 0.0
@@ -149,11 +154,11 @@ class EpisodePlanner:
         gains: dict[str, GainEstimate] = {}
         n_evals = 0
         if policy == "greedy":
-            gains = information_gains(belief, params, cands, gseed)
+            gains = information_gains(belief, params, cands, gseed, target=self.ig_target)
             chosen, n_evals = greedy_choice(gains), len(cands)
         elif policy == "lazy_greedy":
-            choice = self.lazy.step(cands, lambda m, b=belief, s=gseed:
-                                    information_gains(b, params, [m], s)[m])
+            choice = self.lazy.step(cands, lambda m, b=belief, s=gseed, t=self.ig_target:
+                                    information_gains(b, params, [m], s, target=t)[m])
             chosen, gains, n_evals = choice.modality, choice.gains, choice.n_evaluations
         elif policy == "random":
             rng = np.random.default_rng(derive_seed(seed, step, "random"))
@@ -161,9 +166,9 @@ class EpisodePlanner:
         elif policy == "cost_aware":
             memo: dict[tuple[str, ...], GainEstimate] = {}
 
-            def f(seq, b=belief, s=gseed, memo=memo):
+            def f(seq, b=belief, s=gseed, memo=memo, t=self.ig_target):
                 if seq not in memo:
-                    memo[seq] = set_information_gain(b, params, seq, s)
+                    memo[seq] = set_information_gain(b, params, seq, s, target=t)
                 return memo[seq].value
 
             plan_budget = left if time_budget is not None else sum(durations[m] for m in cands)

@@ -91,9 +91,10 @@ def test_exp1_paper_claims(exp1):
 @pytest.mark.slow
 def test_exp1_claims_on_model_replicates(exp1_dir, exp1_selected_weights):
     """With every test object's bags drawn from the trained model (given its real
-    observations), on the medians over 5 seeds: the IG ordering after one action, greedy below
-    the random average, and lazy greedy on greedy's curve with its choices. (What does not hold
-    there, and why, is in the README.)"""
+    observations), on the medians over 5 seeds, every strict claim holds: the IG ordering after
+    one action, greedy below the random average, greedy's first action at least as good as
+    the best fixed one and closer to the hindsight best than to random, greedy within 1.2 x
+    best + 0.02, and lazy greedy on greedy's curve with its choices."""
     from shared.experiments.exp1 import Exp1Config, run_exp1
 
     runs = [run_exp1(exp1_dir, Exp1Config(seed=s, mhdp={"modality_weights": exp1_selected_weights},
@@ -102,14 +103,8 @@ def test_exp1_claims_on_model_replicates(exp1_dir, exp1_selected_weights):
     assert all(r["test_from"] == "model" for r in runs)
     summary = summarize_seeds(runs, exp1_claims)
     passed = {c["claim"]: c["passed"] for c in summary["claims"]}
-    assert len(passed) == 9  # the strict claims are checked on model replicates
-    for claim in ("ARI vs labels.csv >= 0.9",
-                  "mean KL after one action: IG.max < IG.mid < IG.min < vision only",
-                  "greedy <= random average at every step",
-                  "lazy greedy: same choices as greedy"):
-        assert passed[claim], summary["claims"]
-    assert next(c for c in summary["claims"] if c["claim"].startswith("lazy greedy's KL"))[
-        "passed"]
+    assert len(passed) == 8  # the strict claims; test accuracy is reported, not claimed
+    assert all(passed.values()), summary["claims"]
 
 
 def test_model_replicates_have_the_totals_recognition_sees(exp1_dir, exp1_selected_weights):
@@ -164,6 +159,11 @@ def test_claims_on_a_constructed_result():
     assert summary["median"]["lazy_gap"] == 0.0
     assert all(c["passed"] for c in summary["claims"]), summary["claims"]
     assert not summary["claims_per_seed"][0][0]["passed"]  # ARI 0.8 on seed 0
+    # test accuracy is claimed on the real test bags, reported only for model-drawn ones
+    low = dict(runs[1], test_accuracy_all_modalities=0.9)
+    accuracy = [c for c in exp1_claims(low) if "accuracy" in c["claim"]]
+    assert len(accuracy) == 1 and not accuracy[0]["passed"]
+    assert not [c for c in exp1_claims(dict(low, test_from="model")) if "accuracy" in c["claim"]]
 
 
 @pytest.mark.slow
