@@ -45,7 +45,12 @@ def ig_numbers(runs: int) -> dict:
     import numba
 
     from shared.model import cores
-    from shared.model.infogain import MAX_PARTICLES, information_gain, information_gains
+    from shared.model.infogain import (
+        DEFAULT_TARGET,
+        MAX_PARTICLES,
+        information_gain,
+        information_gains,
+    )
     params, rng = synthetic_model()
     phi, mods, n_mod = params.phi, params.modalities, len(params.modalities)
     parts = {k: rng.dirichlet(np.full(params.n_categories + 1, 0.3), size=k) for k in K_VALUES}
@@ -54,6 +59,9 @@ def ig_numbers(runs: int) -> dict:
     cases = {str(k): (lambda i, p=p: information_gain(p, phi[i % n_mod], 200, seed=i),
                       ig_runs if k <= 1000 else runs) for k, p in parts.items()}
     cases["step"] = (lambda i: information_gains(parts[1000], params, mods, seed=i), step_runs)
+    # the same K = 1000 estimate about the particle (paper eq. 3 read literally), for comparison
+    cases["1000_particle"] = (lambda i: information_gain(parts[1000], phi[i % n_mod], 200, seed=i,
+                                                         target="particle"), ig_runs)
     before = cores.policy()
     times: dict = {}
     try:
@@ -71,12 +79,13 @@ def ig_numbers(runs: int) -> dict:
     finally:
         cores.set_policy(before)
     out = {"ig_threads": numba.get_num_threads(), "threading_layer": numba.threading_layer(),
-           "max_particles": MAX_PARTICLES,
+           "max_particles": MAX_PARTICLES, "ig_target": DEFAULT_TARGET,
            "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY", ""),
            "kernel_thread_policy": str(before), "ig_runs": ig_runs, "greedy_step_runs": step_runs}
     for suffix, _ in POLICIES:
         out["ig_ms" + suffix] = {k: times[k][suffix] for k in map(str, K_VALUES)}
         out["greedy_step_ms_20" + suffix] = times["step"][suffix]
+        out["ig_ms_particle_target" + suffix] = {"1000": times["1000_particle"][suffix]}
     out["ig_1000_vs_1_thread"] = times["1000"][""] / times["1000"]["_1_thread"]
     out["greedy_step_vs_1_thread"] = times["step"][""] / times["step"]["_1_thread"]
     return out

@@ -1,4 +1,4 @@
-"""Information gain of sensing actions, Monte Carlo estimate of paper eq. (3).
+"""Information gain of sensing actions: Monte Carlo estimates in the manner of paper eq. (3).
 
 Model. The recognition state z of the object is represented by K posterior particles; particle
 k gives the object's predictive category mixture w_k (a row of ``Belief.particles``). Under
@@ -13,7 +13,15 @@ With the particle uniform over the K particles,
 
     IG_m = I(k; X^m) ~ (1/K) sum_k [ log P(X^[k] | k) - log (1/K) sum_k' P(X^[k] | k') ],
 
-with one hypothetical observation X^[k] drawn per particle (K joint samples). Multinomial
+with one hypothetical observation X^[k] drawn per particle (K joint samples): the gain about
+the particle (target "particle"). The default target, "category", is the gain about the
+category c of a feature of the object, P(c | k) = w_kc, whose posterior E[w | X] recognition
+reports and the KL to the final state scores (METHOD.md section 4):
+
+    IG_m = I(c; X^m) ~ H(mean_k w_k) - (1/K) sum_i H(c | X^[i]),
+    P(c | X^[i]) = sum_k' P(X^[i] | k') w_k'c / sum_k' P(X^[i] | k'),
+
+from the same draws and the same log-likelihoods P(X^[i] | k'). Multinomial
 coefficients cancel, so log P(X | k') = sum_v x_v log p_k'^m(v): a (K, V) @ (V, K) product fused
 with a log-sum-exp over its rows in one numba kernel (``shared.model.ig_kernels``), in float32
 (log p floored at 1e-30; the float32 error of an estimate is ~1e-5 nats, far below its Monte
