@@ -265,16 +265,19 @@ _NEGLIGIBLE_NATS = np.float32(25.0)
 
 
 @njit(cache=True, fastmath=True)
-def _posterior_entropy(row, idx, w_rows, post):
+def _posterior_entropy(row, own_j, idx, w_rows, post):
     """Entropy of the category posterior sum_u exp(row[u]) w_rows[u] / sum_u exp(row[u]).
-    The particles that matter are gathered first (branch-free), so the weighted sum runs over
-    those few rather than all D."""
-    lim = _row_max(row) - _NEGLIGIBLE_NATS
+    The particles that matter are gathered first (branch-free) against the row's own particle
+    `own_j`, whose value is at most the row's largest, so nothing within _NEGLIGIBLE_NATS of
+    the largest is missed; the weighted sum then runs over those few rather than all D."""
+    lim = row[own_j] - _NEGLIGIBLE_NATS
     n = 0
     for j in range(row.shape[0]):
         idx[n] = j
         n += 1 if row[j] > lim else 0
-    mx = lim + _NEGLIGIBLE_NATS
+    mx = row[own_j]
+    for t in range(n):
+        mx = max(mx, row[idx[t]])
     post[:] = 0.0
     total = 0.0
     for t in range(n):
@@ -292,10 +295,11 @@ def _posterior_entropy(row, idx, w_rows, post):
 
 
 @njit(cache=True, fastmath=True, parallel=True)
-def category_entropies(counts, logp_t, log_mult, w_rows, out):
+def category_entropies(counts, logp_t, log_mult, own, w_rows, out):
     """out[i] = H(c | X^[i]): the entropy of the category posterior after hypothetical
     observation i, sum_u mult_u exp(L[i, u]) w_u / sum_u mult_u exp(L[i, u]) with L = counts @
-    logp_t over the distinct particles u (rows of w_rows). Same row blocks as ``eq3_terms``."""
+    logp_t over the distinct particles u (rows of w_rows; row i was drawn from particle
+    own[i]). Same row blocks as ``eq3_terms``."""
     k = counts.shape[0]
     d = logp_t.shape[1]
     n_blocks = (k + _ROW_BLOCK - 1) // _ROW_BLOCK
@@ -307,5 +311,5 @@ def category_entropies(counts, logp_t, log_mult, w_rows, out):
         for i in range(blk * _ROW_BLOCK, min(k, (blk + 1) * _ROW_BLOCK), 2):
             i1 = min(i + 1, k - 1)
             _row_pair(counts, i, i1, logp_t, log_mult, r0, r1)
-            out[i] = _posterior_entropy(r0, idx, w_rows, post)
-            out[i1] = _posterior_entropy(r1, idx, w_rows, post)
+            out[i] = _posterior_entropy(r0, own[i], idx, w_rows, post)
+            out[i1] = _posterior_entropy(r1, own[i1], idx, w_rows, post)

@@ -193,7 +193,7 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     if target == "category":
         rows = np.ascontiguousarray(uniq)
         with kernel_threads(k * lp.shape[1] * (lp.shape[0] + rows.shape[1])):
-            category_entropies(c, lp, log_mult, rows, terms)
+            category_entropies(c, lp, log_mult, own, rows, terms)
         terms = _entropy(particles.mean(axis=0)) - terms
     else:
         with kernel_threads(k * lp.shape[0] * lp.shape[1]):
