@@ -34,8 +34,9 @@ def register(sub) -> None:
     p.add_argument("--retrain", action="store_true", help="ignore a cached model")
     p.add_argument("--objects", default="", help="comma-separated object ids (default: all)")
     p.add_argument("--policy", default="greedy", choices=POLICIES)
-    p.add_argument("--stop-threshold", type=float, default=0.1,
-                   help="stop when the expected remaining divergence < this (nats; -1: off)")
+    p.add_argument("--stop-threshold", type=float, default=0.01,
+                   help="stop when the expected remaining divergence (the expected KL to the "
+                   "final state) < this (nats; -1: off; default 0.01)")
     p.add_argument("--samples", type=int, default=1000, help="posterior samples K")
     p.add_argument("--episode-seed", type=int, default=0)
     p.add_argument("--timeout", type=float, default=600.0, help="seconds for all episodes")

@@ -32,7 +32,7 @@ class TrainSettings:
 class EpisodeSettings:
     objects: tuple[str, ...] = ()  # () = every object of the test split
     policy: str = "greedy"
-    stop_threshold: float = 0.1
+    stop_threshold: float = 0.01
     samples: int = 1000
     episode_seed: int = 0
 

@@ -258,58 +258,65 @@ def eq3_terms(counts, logp_t, log_mult, own, log_k, out):
             out[i1] = _row_term(r1, own[i1], log_mult, log_k, tmp, bits)
 
 
-# Particles whose log-likelihood is more than 25 nats below the row's largest are left out of a
-# posterior: together under D * 1.4e-11 of its mass (D distinct particles), far below the
-# float32 rounding of the log-likelihoods themselves.
-_NEGLIGIBLE_NATS = np.float32(25.0)
-
-
 @njit(cache=True, fastmath=True)
-def _posterior_entropy(row, own_j, idx, w_rows, post):
-    """Entropy of the category posterior sum_u exp(row[u]) w_rows[u] / sum_u exp(row[u]).
-    The particles that matter are gathered first (branch-free) against the row's own particle
-    `own_j`, whose value is at most the row's largest, so nothing within _NEGLIGIBLE_NATS of
-    the largest is missed; the weighted sum then runs over those few rather than all D."""
-    lim = row[own_j] - _NEGLIGIBLE_NATS
-    n = 0
-    for j in range(row.shape[0]):
-        idx[n] = j
-        n += 1 if row[j] > lim else 0
-    mx = row[own_j]
-    for t in range(n):
-        mx = max(mx, row[idx[t]])
-    post[:] = 0.0
-    total = 0.0
-    for t in range(n):
-        u = idx[t]
-        e = math.exp(np.float64(row[u] - mx))
-        total += e
-        for c in range(post.shape[0]):
-            post[c] += e * w_rows[u, c]
+def _posterior_entropy(row, w_t, tmp, bits):
+    """Entropy of the category posterior sum_u exp(row[u]) w_u / sum_u exp(row[u]), w_t the
+    (C+1, D) transposed particle rows: exp as in ``_sum_exp``, then one contiguous dot product
+    per category (both vectorise; gathering the few heavy particles first does not pay on
+    recognition posteriors, whose many near-identical particles are all heavy)."""
+    mx = _row_max(row)
+    _sum_exp(row, mx, tmp, bits)
+    scale = bits.view(np.float32)
+    d = row.shape[0]
+    total = np.float32(0.0)
+    for j in range(d):
+        tmp[j] *= scale[j]
+        total += tmp[j]
     h = 0.0
-    for c in range(post.shape[0]):
-        p = post[c] / total
-        if p > 0.0:
-            h -= p * math.log(p)
+    n_cat = w_t.shape[0]
+    c4 = n_cat - n_cat % 4
+    for c in range(0, c4, 4):  # four categories per pass: each loaded weight feeds four FMAs
+        w0, w1, w2, w3 = w_t[c], w_t[c + 1], w_t[c + 2], w_t[c + 3]
+        a0 = a1 = a2 = a3 = np.float32(0.0)
+        for j in range(d):
+            e = tmp[j]
+            a0 += e * w0[j]
+            a1 += e * w1[j]
+            a2 += e * w2[j]
+            a3 += e * w3[j]
+        h += _neg_plogp(a0, total) + _neg_plogp(a1, total) + _neg_plogp(a2, total) + \
+            _neg_plogp(a3, total)
+    for c in range(c4, n_cat):
+        wc = w_t[c]
+        acc = np.float32(0.0)
+        for j in range(d):
+            acc += tmp[j] * wc[j]
+        h += _neg_plogp(acc, total)
     return h
 
 
+@njit(cache=True, fastmath=True)
+def _neg_plogp(mass, total):
+    p = np.float64(mass) / np.float64(total)
+    return -p * math.log(p) if p > 0.0 else 0.0
+
+
 @njit(cache=True, fastmath=True, parallel=True)
-def category_entropies(counts, logp_t, log_mult, own, w_rows, out):
+def category_entropies(counts, logp_t, log_mult, w_t, out):
     """out[i] = H(c | X^[i]): the entropy of the category posterior after hypothetical
     observation i, sum_u mult_u exp(L[i, u]) w_u / sum_u mult_u exp(L[i, u]) with L = counts @
-    logp_t over the distinct particles u (rows of w_rows; row i was drawn from particle
-    own[i]). Same row blocks as ``eq3_terms``."""
+    logp_t over the distinct particles u (w_t: their rows transposed, float32 (C+1, D)). Same
+    row blocks as ``eq3_terms``; every row's arithmetic is the same for any thread count."""
     k = counts.shape[0]
     d = logp_t.shape[1]
     n_blocks = (k + _ROW_BLOCK - 1) // _ROW_BLOCK
     for blk in prange(n_blocks):
         r0 = np.empty(d, dtype=np.float32)
         r1 = np.empty(d, dtype=np.float32)
-        idx = np.empty(d, dtype=np.int64)
-        post = np.empty(w_rows.shape[1])
+        tmp = np.empty(d, dtype=np.float32)
+        bits = np.empty(d, dtype=np.int32)
         for i in range(blk * _ROW_BLOCK, min(k, (blk + 1) * _ROW_BLOCK), 2):
             i1 = min(i + 1, k - 1)
             _row_pair(counts, i, i1, logp_t, log_mult, r0, r1)
-            out[i] = _posterior_entropy(r0, own[i], idx, w_rows, post)
-            out[i1] = _posterior_entropy(r1, own[i1], idx, w_rows, post)
+            out[i] = _posterior_entropy(r0, w_t, tmp, bits)
+            out[i1] = _posterior_entropy(r1, w_t, tmp, bits)
