@@ -258,6 +258,50 @@ def eq3_terms(counts, logp_t, log_mult, own, log_k, out):
             out[i1] = _row_term(r1, own[i1], log_mult, log_k, tmp, bits)
 
 
+# A hypothetical observation of many features is far more likely under a few particles than the
+# rest: particles more than 25 nats below the row's largest carry together under D * 1.4e-11 of
+# the posterior's mass, below the float32 rounding of the log-likelihoods themselves. Where
+# fewer than a quarter of the D particles are within that, the posterior is summed over those
+# alone (``_sparse_entropy``); otherwise over all (``_posterior_entropy``).
+_NEGLIGIBLE_NATS = np.float32(25.0)
+
+
+@njit(cache=True, fastmath=True)
+def _sparse_entropy(row, mx, w_rows, idx, post):
+    """``_posterior_entropy`` over the particles within _NEGLIGIBLE_NATS of the largest,
+    gathered first (branch-free: a branch per particle costs twice as much)."""
+    lim = mx - _NEGLIGIBLE_NATS
+    n = 0
+    for j in range(row.shape[0]):
+        idx[n] = j
+        n += 1 if row[j] > lim else 0
+    post[:] = 0.0
+    total = 0.0
+    for t in range(n):
+        u = idx[t]
+        e = math.exp(np.float64(row[u] - mx))
+        total += e
+        wu = w_rows[u]
+        for c in range(post.shape[0]):
+            post[c] += e * wu[c]
+    h = 0.0
+    for c in range(post.shape[0]):
+        h += _neg_plogp(post[c], total)
+    return h
+
+
+@njit(cache=True, fastmath=True)
+def _category_entropy(row, w_rows, w_t, tmp, bits, idx, post):
+    mx = _row_max(row)
+    lim = mx - _NEGLIGIBLE_NATS
+    n_heavy = 0
+    for j in range(row.shape[0]):
+        n_heavy += 1 if row[j] > lim else 0
+    if 4 * n_heavy < row.shape[0]:
+        return _sparse_entropy(row, mx, w_rows, idx, post)
+    return _posterior_entropy(row, w_t, tmp, bits)
+
+
 @njit(cache=True, fastmath=True)
 def _posterior_entropy(row, w_t, tmp, bits):
     """Entropy of the category posterior sum_u exp(row[u]) w_u / sum_u exp(row[u]), w_t the
@@ -302,10 +346,11 @@ def _neg_plogp(mass, total):
 
 
 @njit(cache=True, fastmath=True, parallel=True)
-def category_entropies(counts, logp_t, log_mult, w_t, out):
+def category_entropies(counts, logp_t, log_mult, w_rows, w_t, out):
     """out[i] = H(c | X^[i]): the entropy of the category posterior after hypothetical
     observation i, sum_u mult_u exp(L[i, u]) w_u / sum_u mult_u exp(L[i, u]) with L = counts @
-    logp_t over the distinct particles u (w_t: their rows transposed, float32 (C+1, D)). Same
+    logp_t over the distinct particles u (w_rows: their rows (D, C+1), w_t the same transposed,
+    float32 (C+1, D)). Same
     row blocks as ``eq3_terms``; every row's arithmetic is the same for any thread count."""
     k = counts.shape[0]
     d = logp_t.shape[1]
@@ -315,8 +360,10 @@ def category_entropies(counts, logp_t, log_mult, w_t, out):
         r1 = np.empty(d, dtype=np.float32)
         tmp = np.empty(d, dtype=np.float32)
         bits = np.empty(d, dtype=np.int32)
+        idx = np.empty(d, dtype=np.int64)
+        post = np.empty(w_t.shape[0])
         for i in range(blk * _ROW_BLOCK, min(k, (blk + 1) * _ROW_BLOCK), 2):
             i1 = min(i + 1, k - 1)
             _row_pair(counts, i, i1, logp_t, log_mult, r0, r1)
-            out[i] = _posterior_entropy(r0, w_t, tmp, bits)
-            out[i1] = _posterior_entropy(r1, w_t, tmp, bits)
+            out[i] = _category_entropy(r0, w_rows, w_t, tmp, bits, idx, post)
+            out[i1] = _category_entropy(r1, w_rows, w_t, tmp, bits, idx, post)

@@ -191,9 +191,9 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     lp = logps[0] if len(logps) == 1 else np.vstack(logps)
     terms = np.empty(k)
     if target == "category":
-        w_t = np.ascontiguousarray(uniq.T, dtype=np.float32)
-        with kernel_threads(k * lp.shape[1] * (lp.shape[0] + w_t.shape[0])):
-            category_entropies(c, lp, log_mult, w_t, terms)
+        w_rows = np.ascontiguousarray(uniq, dtype=np.float32)
+        with kernel_threads(k * lp.shape[1] * (lp.shape[0] + w_rows.shape[1])):
+            category_entropies(c, lp, log_mult, w_rows, np.ascontiguousarray(w_rows.T), terms)
         terms = _entropy(particles.mean(axis=0)) - terms
     else:
         with kernel_threads(k * lp.shape[0] * lp.shape[1]):
