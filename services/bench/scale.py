@@ -4,9 +4,11 @@ power law fitted to it (``exponent``; ``exponent_tail`` over the upper half of t
 the leading term dominates):
 
 - IG time vs particles K (100..20,000; 20 categories, 25 bins, 200 features), uncapped, with
-  its two parts (the hypothetical draws, O(K V (C + N)), and the eq. (3) terms, O(K^2 V)) and
-  the planner's capped estimate (``infogain.MAX_PARTICLES``); ``k_squared_dominates_from`` is
-  the smallest K where the eq. (3) terms take longer than the draws; ``cap_error`` compares
+  its parts (the hypothetical draws, O(K V (C + N)), and the O(K^2 V) terms: the default
+  category gain's, ``category_terms_ms``, and the particle gain's eq. (3) terms beside them,
+  ``eq3_terms_ms``) and the planner's capped estimate (``infogain.MAX_PARTICLES``);
+  ``k_squared_dominates_from`` is the smallest K where the default target's terms take longer
+  than the draws; ``cap_error`` compares
   the capped estimates (caps 1024, 2048, 4096) with the full one on a recognition posterior of
   K = 10,000 particles: differences in nats and in standard errors, and whether the chosen
   action changes;
@@ -79,8 +81,8 @@ def _phi(rng, c, v):
 
 
 def ig_vs_k(runs: int) -> dict:
-    from shared.model.ig_kernels import eq3_terms, mixture_counts
-    from shared.model.infogain import MAX_PARTICLES, information_gain
+    from shared.model.ig_kernels import category_entropies, eq3_terms, mixture_counts
+    from shared.model.infogain import DEFAULT_TARGET, MAX_PARTICLES, information_gain
     rng = np.random.default_rng(1)
     phi = _phi(rng, 20, 25)
     ks = (100, 200, 500, 1000, 2000, 5000, 10000, 20000)
@@ -88,8 +90,8 @@ def ig_vs_k(runs: int) -> dict:
     big = 10000
     out = _sweep("ig_vs_particles", ks, lambda k, i: information_gain(
         parts[k], phi, 200, seed=i, max_particles=0), runs, "particles K", big)
-    draw, terms = [], []
-    for k in ks:  # the two kernels alone (all particles distinct: no dedup)
+    draw, terms, cat_terms = [], [], []
+    for k in ks:  # the kernels alone (all particles distinct: no dedup)
         lp = np.empty((25, k), np.float32)
         draw.append(_median_ms(lambda i, k=k, lp=lp: mixture_counts(parts[k], phi, i, 200, lp),
                                runs))
@@ -97,11 +99,19 @@ def ig_vs_k(runs: int) -> dict:
         own, res, lm = np.arange(k, dtype=np.int64), np.empty(k), np.zeros(k, np.float32)
         terms.append(_median_ms(lambda i, c=c, lp=lp, own=own, res=res, lm=lm: eq3_terms(
             c, lp, lm, own, math.log(c.shape[0]), res), _runs_at(k, big, runs), k < big))
-    out["draw_ms"], out["eq3_terms_ms"] = draw, terms
+        rows = parts[k].astype(np.float32)
+        w_t = np.ascontiguousarray(rows.T)
+        cat_terms.append(_median_ms(lambda i, c=c, lp=lp, rows=rows, w_t=w_t, res=res, lm=lm:
+                                    category_entropies(c, lp, lm, rows, w_t, res),
+                                    _runs_at(k, big, runs), k < big))
+    out["draw_ms"], out["eq3_terms_ms"], out["category_terms_ms"] = draw, terms, cat_terms
     out["draw_exponent"], out["eq3_terms_exponent"] = fit_exponent(ks, draw), fit_exponent(
         ks, terms)
-    out["k_squared_dominates_from"] = next((k for k, d, t in zip(ks, draw, terms, strict=True)
-                                            if t > d), None)
+    out["category_terms_exponent"] = fit_exponent(ks, cat_terms)
+    out["ig_target"] = DEFAULT_TARGET
+    default_terms = cat_terms if DEFAULT_TARGET == "category" else terms
+    out["k_squared_dominates_from"] = next(
+        (k for k, d, t in zip(ks, draw, default_terms, strict=True) if t > d), None)
     out["max_particles"] = MAX_PARTICLES
     out["capped_ms"] = [_median_ms(lambda i, k=k: information_gain(parts[k], phi, 200, seed=i),
                                    runs) for k in ks]
@@ -201,7 +211,9 @@ def plot(sweep: dict, path: Path) -> None:
     fig, ax = plt.subplots(figsize=(6.4, 4.6), dpi=110)
     ours = "ours" if "tomotopy_ms" in sweep else "total"
     ax.loglog(x, y, "o-", label=f"{ours} (exponent {sweep['exponent']:.2f})")
-    extra = {"draw_ms": "hypothetical draws", "eq3_terms_ms": "eq. (3) terms",
+    extra = {"draw_ms": "hypothetical draws",
+             "category_terms_ms": "category-gain terms (the default)",
+             "eq3_terms_ms": "eq. (3) terms (particle gain)",
              "capped_ms": "planner, capped at K = " + str(sweep.get("max_particles")),
              "tomotopy_ms": "tomotopy HDP"}
     for key, label in extra.items():
