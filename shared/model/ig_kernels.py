@@ -291,7 +291,7 @@ def _sparse_entropy(row, mx, w_rows, idx, post):
 
 
 @njit(cache=True, fastmath=True)
-def _category_entropy(row, w_rows, w_t, tmp, bits, idx, post, ones):
+def _category_entropy(row, w_rows, w_t, tmp, bits, idx, post):
     mx = _row_max(row)
     lim = mx - _NEGLIGIBLE_NATS
     n_heavy = 0
@@ -299,46 +299,46 @@ def _category_entropy(row, w_rows, w_t, tmp, bits, idx, post, ones):
         n_heavy += 1 if row[j] > lim else 0
     if 4 * n_heavy < row.shape[0]:
         return _sparse_entropy(row, mx, w_rows, idx, post)
-    return _posterior_entropy(row, w_t, tmp, bits, ones)
+    return _posterior_entropy(row, w_t, tmp, bits)
 
 
-@njit(cache=True)
-def _dot8(a, b):
-    """sum_j a[j] b[j] in float32 over eight fixed lanes, combined in a fixed order: the same
-    sum however LLVM vectorises it (fast-math reassociation here gave a kernel compiled afresh
-    and the same kernel loaded from numba's cache different last bits)."""
-    d = a.shape[0]
-    d8 = d - d % 8
-    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = np.float32(0.0)
-    for j in range(0, d8, 8):
-        s0 += a[j] * b[j]
-        s1 += a[j + 1] * b[j + 1]
-        s2 += a[j + 2] * b[j + 2]
-        s3 += a[j + 3] * b[j + 3]
-        s4 += a[j + 4] * b[j + 4]
-        s5 += a[j + 5] * b[j + 5]
-        s6 += a[j + 6] * b[j + 6]
-        s7 += a[j + 7] * b[j + 7]
-    for j in range(d8, d):
-        s0 += a[j] * b[j]
-    return ((s0 + s1) + (s2 + s3)) + ((s4 + s5) + (s6 + s7))
-
-
-@njit(cache=True)
-def _posterior_entropy(row, w_t, tmp, bits, ones):
+# Reassociation only: it lets the sums over particles vectorise. With every fast-math flag
+# (contraction into FMAs too) a kernel compiled afresh and the same kernel loaded from numba's
+# cache gave sums different in the last bits (tests/model/test_jit_cache.py).
+@njit(cache=True, fastmath={"reassoc"})
+def _posterior_entropy(row, w_t, tmp, bits):
     """Entropy of the category posterior sum_u exp(row[u]) w_u / sum_u exp(row[u]), w_t the
     (C+1, D) transposed particle rows: exp as in ``_sum_exp``, then one contiguous dot product
-    per category (``_dot8``; gathering the few heavy particles first does not pay on
+    per category (both vectorise; gathering the few heavy particles first does not pay on
     recognition posteriors, whose many near-identical particles are all heavy)."""
     mx = _row_max(row)
     _sum_exp(row, mx, tmp, bits)
     scale = bits.view(np.float32)
-    for j in range(row.shape[0]):
+    d = row.shape[0]
+    total = np.float32(0.0)
+    for j in range(d):
         tmp[j] *= scale[j]
-    total = _dot8(tmp, ones)
+        total += tmp[j]
     h = 0.0
-    for c in range(w_t.shape[0]):
-        h += _neg_plogp(_dot8(tmp, w_t[c]), total)
+    n_cat = w_t.shape[0]
+    c4 = n_cat - n_cat % 4
+    for c in range(0, c4, 4):  # four categories per pass: each loaded exp feeds four products
+        w0, w1, w2, w3 = w_t[c], w_t[c + 1], w_t[c + 2], w_t[c + 3]
+        a0 = a1 = a2 = a3 = np.float32(0.0)
+        for j in range(d):
+            e = tmp[j]
+            a0 += e * w0[j]
+            a1 += e * w1[j]
+            a2 += e * w2[j]
+            a3 += e * w3[j]
+        h += _neg_plogp(a0, total) + _neg_plogp(a1, total) + _neg_plogp(a2, total) + \
+            _neg_plogp(a3, total)
+    for c in range(c4, n_cat):
+        wc = w_t[c]
+        acc = np.float32(0.0)
+        for j in range(d):
+            acc += tmp[j] * wc[j]
+        h += _neg_plogp(acc, total)
     return h
 
 
@@ -365,9 +365,8 @@ def category_entropies(counts, logp_t, log_mult, w_rows, w_t, out):
         bits = np.empty(d, dtype=np.int32)
         idx = np.empty(d, dtype=np.int64)
         post = np.empty(w_t.shape[0])
-        ones = np.ones(d, dtype=np.float32)
         for i in range(blk * _ROW_BLOCK, min(k, (blk + 1) * _ROW_BLOCK), 2):
             i1 = min(i + 1, k - 1)
             _row_pair(counts, i, i1, logp_t, log_mult, r0, r1)
-            out[i] = _category_entropy(r0, w_rows, w_t, tmp, bits, idx, post, ones)
-            out[i1] = _category_entropy(r1, w_rows, w_t, tmp, bits, idx, post, ones)
+            out[i] = _category_entropy(r0, w_rows, w_t, tmp, bits, idx, post)
+            out[i1] = _category_entropy(r1, w_rows, w_t, tmp, bits, idx, post)
