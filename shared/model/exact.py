@@ -20,7 +20,7 @@ import math
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.special import gammaln, logsumexp
+from scipy.special import entr, gammaln, logsumexp
 
 from shared.model.errors import ModelError
 from shared.model.infogain import check_n_features, check_stochastic, check_target
@@ -82,11 +82,8 @@ def exact_information_gain(particles, phis, n_features, max_outcomes: int = 2_00
     log_marginal = logsumexp(joint, axis=0) - math.log(k)
     if check_target(target) == "category":
         post = np.exp(joint - logsumexp(joint, axis=0)[None, :]).T @ particles  # (x, C+1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            h_post = -np.where(post > 0, post * np.log(post), 0.0).sum(axis=1)
-        prior = particles.mean(axis=0)
-        h0 = -float(np.sum(prior[prior > 0] * np.log(prior[prior > 0])))
-        return h0 - float(np.exp(log_marginal) @ h_post)
+        h_post = entr(post).sum(axis=1)
+        return float(entr(particles.mean(axis=0)).sum()) - float(np.exp(log_marginal) @ h_post)
     prob = np.exp(joint)
     with np.errstate(invalid="ignore"):
         integrand = np.where(prob > 0, prob * (joint - log_marginal[None, :]), 0.0)

@@ -299,19 +299,19 @@ def _category_entropy(row, w_rows, w_t, tmp, bits, idx, post):
         n_heavy += 1 if row[j] > lim else 0
     if 4 * n_heavy < row.shape[0]:
         return _sparse_entropy(row, mx, w_rows, idx, post)
-    return _posterior_entropy(row, w_t, tmp, bits)
+    return _posterior_entropy(row, mx, w_t, tmp, bits)
 
 
 # Reassociation only: it lets the sums over particles vectorise. With every fast-math flag
 # (contraction into FMAs too) a kernel compiled afresh and the same kernel loaded from numba's
 # cache gave sums different in the last bits (tests/model/test_jit_cache.py).
 @njit(cache=True, fastmath={"reassoc"})
-def _posterior_entropy(row, w_t, tmp, bits):
-    """Entropy of the category posterior sum_u exp(row[u]) w_u / sum_u exp(row[u]), w_t the
-    (C+1, D) transposed particle rows: exp as in ``_sum_exp``, then one contiguous dot product
-    per category (both vectorise; gathering the few heavy particles first does not pay on
-    recognition posteriors, whose many near-identical particles are all heavy)."""
-    mx = _row_max(row)
+def _posterior_entropy(row, mx, w_t, tmp, bits):
+    """Entropy of the category posterior sum_u exp(row[u]) w_u / sum_u exp(row[u]) (mx: the
+    row's largest), w_t the (C+1, D) transposed particle rows: exp as in ``_sum_exp``, then one
+    contiguous dot product per category (both vectorise; gathering the few heavy particles
+    first does not pay on recognition posteriors, whose many near-identical particles are all
+    heavy)."""
     _sum_exp(row, mx, tmp, bits)
     scale = bits.view(np.float32)
     d = row.shape[0]
@@ -353,8 +353,8 @@ def category_entropies(counts, logp_t, log_mult, w_rows, w_t, out):
     """out[i] = H(c | X^[i]): the entropy of the category posterior after hypothetical
     observation i, sum_u mult_u exp(L[i, u]) w_u / sum_u mult_u exp(L[i, u]) with L = counts @
     logp_t over the distinct particles u (w_rows: their rows (D, C+1), w_t the same transposed,
-    float32 (C+1, D)). Same
-    row blocks as ``eq3_terms``; every row's arithmetic is the same for any thread count."""
+    float32 (C+1, D)). Same row blocks as ``eq3_terms``; every row's arithmetic is the same for
+    any thread count."""
     k = counts.shape[0]
     d = logp_t.shape[1]
     n_blocks = (k + _ROW_BLOCK - 1) // _ROW_BLOCK

@@ -164,12 +164,21 @@ def _entropy(p: np.ndarray) -> float:
     return float(-(p * np.log(p)).sum())
 
 
+def _category_rows(uniq: np.ndarray, particles: np.ndarray):
+    """What the category gain needs of a particle set, the same for every candidate: the
+    distinct rows as float32 (D, C+1) and transposed (C+1, D), and the prior entropy H(c)."""
+    w_rows = np.ascontiguousarray(uniq, dtype=np.float32)
+    return w_rows, np.ascontiguousarray(w_rows.T), _entropy(particles.mean(axis=0))
+
+
 def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[int],
-                seed: int, distinct=None, target: str = DEFAULT_TARGET) -> GainEstimate:
+                seed: int, distinct=None, target: str = DEFAULT_TARGET,
+                rows=None) -> GainEstimate:
     """The gain of the joint observation of `phis` (modality i uses uniform slot i): eq. (3)
     for target "particle"; for "category", H(c) - (1/K) sum_i H(c | X^[i]) with the posterior
     after hypothetical observation i the particles reweighted by its likelihood (the same
-    draws and log-likelihood rows as eq. 3)."""
+    draws and log-likelihood rows as eq. 3). `distinct` / `rows`: ``_distinct`` /
+    ``_category_rows`` of the particles, when the caller has them."""
     k = particles.shape[0]
     uniq, own, log_mult = _distinct(particles) if distinct is None else distinct
     if len(uniq) == 1:
@@ -191,10 +200,10 @@ def _joint_gain(particles: np.ndarray, phis: Sequence[np.ndarray], ns: Sequence[
     lp = logps[0] if len(logps) == 1 else np.vstack(logps)
     terms = np.empty(k)
     if target == "category":
-        w_rows = np.ascontiguousarray(uniq, dtype=np.float32)
+        w_rows, w_t, prior_entropy = _category_rows(uniq, particles) if rows is None else rows
         with kernel_threads(k * lp.shape[1] * (lp.shape[0] + w_rows.shape[1])):
-            category_entropies(c, lp, log_mult, w_rows, np.ascontiguousarray(w_rows.T), terms)
-        terms = _entropy(particles.mean(axis=0)) - terms
+            category_entropies(c, lp, log_mult, w_rows, w_t, terms)
+        terms = prior_entropy - terms
     else:
         with kernel_threads(k * lp.shape[0] * lp.shape[1]):
             eq3_terms(c, lp, log_mult, own, math.log(k), terms)
@@ -274,7 +283,8 @@ def information_gains(belief_or_particles, params, candidates: Iterable[str],
     if not cands:
         return {}
     distinct = _distinct(particles)
-    return {m: _joint_gain(particles, [phi], [n], seed, distinct, target)
+    rows = _category_rows(distinct[0], particles) if target == "category" else None
+    return {m: _joint_gain(particles, [phi], [n], seed, distinct, target, rows)
             for m, phi, n in zip(cands, phis, ns, strict=True)}
 
 
