@@ -44,8 +44,10 @@ def cached_model(train_settings: TrainSettings, cache: Path, retrain: bool = Fal
     from sim.training import train
 
     t = train_settings
+    # format 2: the MuJoCo soft contact and the haptic descriptor (2 dims) changed; models cached
+    # before hold codebooks of the old sensing.
     key = {"world": t.world, "data": t.data, "seed": t.seed, "trials": t.trials,
-           "iters": t.iters, "chains": t.chains, "format": 1}
+           "iters": t.iters, "chains": t.chains, "format": 2}
     digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
     out = Path(cache) / f"model-{t.world}-{digest}"
     if (out / PARAMS_FILE).is_file() and (out / "train.json").is_file() and not retrain:

@@ -10,7 +10,9 @@ primitive registers with `@primitive(action)` against an entry of the table of s
   (+-20 %), sensor noise (sigma 2 grey levels).
 - grasp (3.0 s): approach at 1.5 N, squeeze ramp 1.5 -> 15 N, hold. `time` (100,) s,
   `finger_pos` (100, 2) m (each finger's pad distance from the hand axis, encoder noise 0.1 mm),
-  `finger_force` (100, 2) N (pad touch sensors, noise 0.05 N + 1 %).
+  `finger_force` (100, 2) N (pad touch sensors, noise 0.05 N + 1 %). A soft object gives by
+  F / k at each pad (linear contact of its stiffness k, `sim.mujoco.scene.soft_contact`): the
+  3000 N/m vinyl ball closes by ~9 mm between 1.5 and 15 N, a rigid object by < 1 mm.
 - hit   (1.5 s): the striker hits the object at ~1 m/s; hammer-object contact impulses excite
   the object's modes, loose bells excite theirs. `audio` (24000,) float32, `sample_rate` () int64.
 - shake (4.0 s): grasp, weld (grasp assist: the held object follows the hand rigidly), lift,

@@ -8,6 +8,12 @@ face from the hand axis, so the aperture is q_l + q_r. Each finger is pushed by 
 The striker is a hammer head on a slide joint along +x at the object's strike height.
 Cameras `view0..3` look at the object from four azimuths and elevations.
 
+A soft object (`ObjectSpec.stiffness`, N/m) touches the fingers and the table through a linear
+contact spring of that stiffness: MuJoCo's soft constraints are acceleration-level, so the
+direct-form solref is converted from N/m with the pad-object pair's inverse mass, at constant
+impedance (see `soft_contact`); the pad then sinks in by F / k per finger, and the squeeze of a
+grasp is the object's compliance.
+
 Collision groups (contype / conaffinity bits): 1 table, 2 striker, 4 fingers, 8 bells; the
 object collides with all of them, bells only with the object and each other, so fingers and
 striker never touch the table. Bells and striker have condim 1 (frictionless: their contact
@@ -31,6 +37,9 @@ STRIKER_X0 = -0.6       # world x of the striker joint origin (parked: q = 0)
 VIEWS = ((30.0, 22.0), (120.0, 35.0), (210.0, 22.0), (300.0, 55.0))   # azimuth, elevation deg
 VIEW_DISTANCE = 0.34
 OBJ_AFFINITY = 15
+FINGER_MASS = 0.05      # kg, each finger body
+FINGER_ARMATURE = 0.05  # kg, reflected inertia of each finger's slide drive
+SOFT_IMPEDANCE = 0.9    # constant solimp of soft contacts (d0 = dmax, so force is linear)
 
 
 def _rgba(c) -> str:
@@ -47,12 +56,36 @@ def strike_height(spec: ObjectSpec) -> float:
             "bottle": 0.5 * spec.height}[spec.shape]
 
 
+def soft_contact(stiffness: float, mass: float) -> tuple[tuple[float, float], tuple[float, ...]]:
+    """(solref, solimp) making a finger pad press into an object of `mass` (kg) as a linear
+    spring of `stiffness` (N/m), critically damped for the finger's moving mass.
+
+    MuJoCo's contact is a reference acceleration -b v - k d r (direct solref: k = -solref[0] /
+    dmax^2, b = -solref[1] / dmax) imposed through the regulariser R = (1 - d) / d * A, where A is
+    the pair's approximate inverse mass (the sum of the two bodies' translational
+    `body_invweight0`). At rest the force is k d^2 r / ((1 - d) A): with constant impedance
+    d = dmax the contact force is linear in the penetration, and solref[0] = -K (1 - d) A gives
+    K N/m. A for the pad-object pair: 1 / mass (free body) plus 1 / (3 m_f) for a finger on its
+    slide joint (MuJoCo averages the three translational directions; m_f = mass + armature).
+    The table pair has the smaller A = 1 / mass, so there the same solref is K A_pad / A_table
+    (stiffer; it only carries the object's weight)."""
+    d = SOFT_IMPEDANCE
+    m_f = FINGER_MASS + FINGER_ARMATURE
+    inv_mass = 1.0 / mass + 1.0 / (3.0 * m_f)
+    damping = 2.0 * math.sqrt(stiffness * m_f)
+    return ((-stiffness * (1 - d) * inv_mass, -damping * (1 - d) * inv_mass),
+            (d, d, 0.001, 0.5, 2.0))
+
+
 def _contact(spec: ObjectSpec) -> str:
     base = f'friction="{spec.friction:.3f} 0.005 0.0001" contype="1" conaffinity="{OBJ_AFFINITY}"'
     if spec.stiffness is not None:
-        # Compliant contact: low impedance at small penetration, reference spring of the
-        # given stiffness (direct form, negative solref).
-        base += f' solref="-{spec.stiffness:.1f} -15" solimp="0.05 0.9 0.03 0.5 2"'
+        # Compliant contact (soft_contact); priority 1 makes the object's solref/solimp (not a
+        # mix with the pad's or the table's) govern its contacts; the striker (priority 2)
+        # keeps its own.
+        (k, b), imp = soft_contact(spec.stiffness, spec.mass)
+        base += (f' priority="1" solref="{k:.4f} {b:.4f}"'
+                 f' solimp="{" ".join(f"{v:g}" for v in imp)}"')
     return base
 
 
@@ -141,7 +174,7 @@ def build_mjcf(spec: ObjectSpec) -> str:
     z0 = spec.radius if spec.shape == "ball" else 0.0
     gz, sz = grasp_height(spec), strike_height(spec)
     finger = ('contype="4" conaffinity="0" friction="1.0 0.005 0.0001" rgba="0.2 0.2 0.22 1"'
-              ' mass="0.05"')
+              f' mass="{FINGER_MASS}"')
     return f"""<mujoco model="saguri_{spec.object_id}">
   <option timestep="{TIMESTEP}" integrator="implicitfast" gravity="0 0 -9.81" iterations="30"
           ls_iterations="10"/>
@@ -162,12 +195,12 @@ def build_mjcf(spec: ObjectSpec) -> str:
       <geom name="palm" type="box" size="0.015 0.09 0.01" pos="0 0 0.035"
             rgba="0.3 0.3 0.32 1" contype="0" conaffinity="0"/>
       <body name="finger_l"><joint name="finger_l" type="slide" axis="0 1 0"
-            range="0 0.08" damping="3" armature="0.05"/>
+            range="0 0.08" damping="3" armature="{FINGER_ARMATURE}"/>
         <geom name="pad_l" type="box" size="0.012 0.005 0.02" pos="0 0.005 0" {finger}/>
         <site name="touch_l" type="box" size="0.0125 0.0065 0.0205" pos="0 0.005 0"/>
       </body>
       <body name="finger_r"><joint name="finger_r" type="slide" axis="0 -1 0"
-            range="0 0.08" damping="3" armature="0.05"/>
+            range="0 0.08" damping="3" armature="{FINGER_ARMATURE}"/>
         <geom name="pad_r" type="box" size="0.012 0.005 0.02" pos="0 -0.005 0" {finger}/>
         <site name="touch_r" type="box" size="0.0125 0.0065 0.0205" pos="0 -0.005 0"/>
       </body>

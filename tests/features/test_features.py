@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from shared.features import Codebooks, FeatureError, extract, fit_codebooks
+from shared.features import Codebooks, FeatureError, describe, extract, fit_codebooks
 from shared.features.kmeans import kmeans
 from shared.persist import ModelFileError
 from sim.mujoco.world import MujocoWorld  # sim.mujoco selects the GL backend
@@ -26,11 +26,42 @@ def codebooks(observations):
 
 
 def test_counts_have_codebook_sizes_and_fixed_totals(observations, codebooks):
-    totals = {"v": 4 * 225, "as": 398, "ah": 148, "h": 100}
+    totals = {"v": 4 * 225, "as": 398, "ah": 148}
     for o in observations:
         c = extract(o.modality, o.data, codebooks)
         assert c.dtype == np.int64 and c.shape == (codebooks[o.modality].size,)
-        assert c.sum() == totals[o.modality]
+        if o.modality == "h":   # the samples of 100 at which both pads touch
+            both = int((o.data["finger_force"].min(axis=1) >= 0.5).sum())
+            assert c.sum() == both and 85 <= both < 100
+        else:
+            assert c.sum() == totals[o.modality]
+
+
+def test_haptic_soft_ball_squeezes_and_metal_cup_does_not(observations):
+    grasp = {o.object_id: describe("h", o.data) for o in observations if o.modality == "h"}
+    soft, metal = grasp["object01"], grasp["object09"]
+    # At 15 N a 3000 N/m ball gives 2 * 15 / 3000 = 10 mm less its give at contact (~1 mm).
+    assert 0.007 < soft[-1, 0] < 0.010 and soft[-1, 1] > 13.5
+    assert metal[:, 0].max() < 0.0015     # encoder noise and the rigid contact's creep only
+
+
+def test_haptic_descriptor_of_a_synthetic_squeeze():
+    # 4 approach samples, then both pads on a 3000 N/m object of 80 mm under a 1.5 -> 15 N ramp.
+    force = np.concatenate([np.zeros(4), np.linspace(1.5, 15.0, 10)])
+    aperture = np.concatenate([[0.15, 0.13, 0.11, 0.09], 0.080 - 2 * force[4:] / 3000.0])
+    pos = np.column_stack([aperture / 2, aperture / 2])
+    f = np.column_stack([force, force])
+    f[3, 1] = 1.0                        # one pad touching: still the approach
+    d = describe("h", {"finger_pos": pos, "finger_force": f})
+    assert d.shape == (10, 2)            # (squeeze, force) at each sample with both pads on
+    np.testing.assert_allclose(d[:, 0], 2 * (force[4:] - 1.5) / 3000.0, atol=1e-12)
+    np.testing.assert_allclose(d[:, 1], force[4:])
+    # The same object 8 mm wider: the same points (the size is not a haptic dimension).
+    wide = describe("h", {"finger_pos": pos + np.where(force[:, None] > 0.5, 0.004, 0.0),
+                          "finger_force": f})
+    np.testing.assert_allclose(wide, d, atol=1e-12)
+    with pytest.raises(FeatureError, match="never both touch"):
+        describe("h", {"finger_pos": pos[:4], "finger_force": f[:4]})
 
 
 def test_features_deterministic(observations, codebooks):
@@ -84,6 +115,7 @@ def test_counts_pass_through(codebooks):
     ("h", {"finger_pos": np.zeros((10, 2)), "finger_force": np.zeros((9, 2))}, "must both"),
     ("h", {"finger_pos": np.zeros((10, 2))}, "finger_force"),
     ("h", {"finger_pos": np.full((10, 2), np.inf), "finger_force": np.zeros((10, 2))}, "NaN"),
+    ("h", {"finger_pos": np.zeros((10, 2)), "finger_force": np.zeros((10, 2))}, "never both"),
     ("x", {"audio": np.zeros(2000)}, "no codebook"),
 ])
 def test_malformed_input_rejected(codebooks, modality, data, message):

@@ -59,15 +59,28 @@ def test_look_shapes(world):
     assert 20 < img.mean() < 235 and img.std() > 10
 
 
-def test_grasp_soft_ball_closes_further(world):
-    soft = _do(world, "object01", "grasp").data      # soft ball, 80 mm
+def test_grasp_soft_ball_gives_by_its_stiffness(world):
+    soft = _do(world, "object01", "grasp").data      # soft ball, 80 mm, 3000 N/m
     hard = _do(world, "object02", "grasp").data      # hard ball, 72 mm
     assert soft["finger_pos"].shape == (100, 2) and soft["finger_force"].shape == (100, 2)
     assert soft["time"].shape == (100,) and soft["time"][-1] == pytest.approx(3.0)
     ap_soft, ap_hard = soft["finger_pos"][-1].sum(), hard["finger_pos"][-1].sum()
-    assert ap_hard == pytest.approx(0.072, abs=0.002)   # a rigid ball: its diameter
-    assert ap_soft < ap_hard - 0.01                      # the vinyl ball gives by > 1 cm
-    assert soft["finger_force"][-1].mean() == pytest.approx(15.0, rel=0.1)
+    f_soft = soft["finger_force"][-1].mean()
+    assert f_soft == pytest.approx(15.0, rel=0.1)
+    assert ap_hard == pytest.approx(0.072, abs=0.001)   # a rigid ball: its diameter
+    # The vinyl ball is a 3000 N/m spring at each pad: it gives 2 F / k (10 mm at 15 N).
+    give = 0.080 - ap_soft
+    assert give == pytest.approx(2 * f_soft / 3000.0, rel=0.1)
+    assert give > 10 * (0.072 - ap_hard)
+    # At the approach force (the first samples after both pads touch) it has barely given.
+    both = np.flatnonzero(soft["finger_force"].min(axis=1) >= 0.5)
+    assert 0.080 - soft["finger_pos"][both[3]].sum() < 0.003
+
+
+def test_soft_ball_rests_on_the_table_without_sinking(world):
+    sc = world.scene("object01")
+    z = sc.qpos_rest[sc.free_adr[0] + 2]
+    assert z == pytest.approx(sc.spec.radius, abs=0.0005)   # its weight: < 0.5 mm
 
 
 def test_shake_bells_louder_than_empty(world):
