@@ -161,27 +161,46 @@ def mixture_counts(w, phi, base, n, logp_t):
     return counts
 
 
-@njit(cache=True, fastmath=True)
-def _sum_exp(row, mx, tmp, bits):
-    """sum_j exp(row[j] - mx) in float32: exp by 2^n * poly(z), |z| <= ln2/2 (degree 5: rel.
-    err < (ln2/2)^6 / 720 = 2.4e-6, so the log-sum is off by < 2.4e-6 nats),
-    written so that LLVM vectorises it (libm exp does not vectorise here)."""
-    n = row.shape[0]
+# The exp and the category sums take no contraction into FMAs: with it, a kernel compiled afresh
+# and the same kernel loaded from numba's cache gave sums different in the last bits
+# (tests/model/test_jit_cache.py). Reassociation alone lets the sums vectorise.
+_REASSOC = {"reassoc"}
+
+
+@njit(cache=True)
+def _exp_rows(x, n, mx, out, bits):
+    """out[:n] = exp(x[:n] - mx) in float32 (floored at exp(-80)): 2^k * poly(z), |z| <= ln2/2
+    (degree 5: rel. err < (ln2/2)^6 / 720 = 2.4e-6, so a log-sum is off by < 2.4e-6 nats),
+    written so that LLVM vectorises it (libm exp does not vectorise here; an elementwise loop
+    needs no fast-math flag)."""
     for j in range(n):
-        x = row[j] - mx
-        if x < _EXP_FLOOR:
-            x = _EXP_FLOOR
-        y = x * _LOG2E
+        y = x[j] - mx
+        if y < _EXP_FLOOR:
+            y = _EXP_FLOOR
+        y = y * _LOG2E
         nf = np.floor(y + np.float32(0.5))
         z = (y - nf) * _LN2
-        tmp[j] = np.float32(1.0) + z * (np.float32(1.0) + z * (np.float32(0.5) + z * (
+        out[j] = np.float32(1.0) + z * (np.float32(1.0) + z * (np.float32(0.5) + z * (
             np.float32(1.0 / 6) + z * (np.float32(1.0 / 24) + z * np.float32(1.0 / 120)))))
         bits[j] = (np.int32(nf) + 127) << 23  # the float32 2^nf
     scale = bits.view(np.float32)
-    s = np.float32(0.0)
     for j in range(n):
-        s += tmp[j] * scale[j]
-    return s
+        out[j] *= scale[j]
+
+
+@njit(cache=True, fastmath=_REASSOC)
+def _total(e, n):
+    t = np.float32(0.0)
+    for j in range(n):
+        t += e[j]
+    return t
+
+
+@njit(cache=True)
+def _sum_exp(row, mx, tmp, bits):
+    """sum_j exp(row[j] - mx) in float32 (``_exp_rows``)."""
+    _exp_rows(row, row.shape[0], mx, tmp, bits)
+    return _total(tmp, row.shape[0])
 
 
 @njit(cache=True, fastmath=True)
@@ -262,84 +281,82 @@ def eq3_terms(counts, logp_t, log_mult, own, log_k, out):
 # rest: particles more than 25 nats below the row's largest carry together under D * 1.4e-11 of
 # the posterior's mass, below the float32 rounding of the log-likelihoods themselves. Where
 # fewer than a quarter of the D particles are within that, the posterior is summed over those
-# alone (``_sparse_entropy``); otherwise over all (``_posterior_entropy``).
+# alone (``_sparse_entropy``); otherwise over all (``_dense_entropies``).
 _NEGLIGIBLE_NATS = np.float32(25.0)
+
+@njit(cache=True, fastmath=_REASSOC)
+def _n_heavy(row, lim):
+    n = 0
+    for j in range(row.shape[0]):
+        n += 1 if row[j] > lim else 0
+    return n
 
 
 @njit(cache=True)
-def _sparse_entropy(row, mx, w_rows, idx, post):
-    """``_posterior_entropy`` over the particles within _NEGLIGIBLE_NATS of the largest,
-    gathered first (branch-free: a branch per particle costs twice as much)."""
+def _sparse_entropy(row, mx, w_rows, idx, vals, e, bits, post):
+    """The category posterior's entropy over the particles within _NEGLIGIBLE_NATS of the
+    largest: gathered with their log-likelihoods first (branch-free: a branch per particle
+    costs twice as much), exp on the gathered values, masses summed in float64 (idx, vals, e,
+    bits, post: scratch)."""
     lim = mx - _NEGLIGIBLE_NATS
     n = 0
     for j in range(row.shape[0]):
+        x = row[j]
         idx[n] = j
-        n += 1 if row[j] > lim else 0
+        vals[n] = x
+        n += 1 if x > lim else 0
+    _exp_rows(vals, n, mx, e, bits)
     post[:] = 0.0
     total = 0.0
     for t in range(n):
-        u = idx[t]
-        e = math.exp(np.float64(row[u] - mx))
-        total += e
-        wu = w_rows[u]
+        et = np.float64(e[t])
+        total += et
+        wu = w_rows[idx[t]]
         for c in range(post.shape[0]):
-            post[c] += e * wu[c]
+            post[c] += et * wu[c]
     h = 0.0
     for c in range(post.shape[0]):
         h += _neg_plogp(post[c], total)
     return h
 
 
-@njit(cache=True, fastmath=True)
-def _category_entropy(row, w_rows, w_t, tmp, bits, idx, post):
-    mx = _row_max(row)
-    lim = mx - _NEGLIGIBLE_NATS
-    n_heavy = 0
-    for j in range(row.shape[0]):
-        n_heavy += 1 if row[j] > lim else 0
-    if 4 * n_heavy < row.shape[0]:
-        return _sparse_entropy(row, mx, w_rows, idx, post)
-    return _posterior_entropy(row, mx, w_t, tmp, bits)
-
-
-# Reassociation only: it lets the sums over particles vectorise. With every fast-math flag
-# (contraction into FMAs too) a kernel compiled afresh and the same kernel loaded from numba's
-# cache gave sums different in the last bits (tests/model/test_jit_cache.py).
-@njit(cache=True, fastmath={"reassoc"})
-def _posterior_entropy(row, mx, w_t, tmp, bits):
-    """Entropy of the category posterior sum_u exp(row[u]) w_u / sum_u exp(row[u]) (mx: the
-    row's largest), w_t the (C+1, D) transposed particle rows: exp as in ``_sum_exp``, then one
-    contiguous dot product per category (both vectorise; gathering the few heavy particles
-    first does not pay on recognition posteriors, whose many near-identical particles are all
-    heavy)."""
-    _sum_exp(row, mx, tmp, bits)
-    scale = bits.view(np.float32)
-    d = row.shape[0]
-    total = np.float32(0.0)
-    for j in range(d):
-        tmp[j] *= scale[j]
-        total += tmp[j]
-    h = 0.0
+@njit(cache=True, fastmath=_REASSOC)
+def _dense_entropies(e0, t0, e1, t1, w_t):
+    """Entropies of the category posteriors sum_u e[u] w_u / t of two rows of particle weights
+    e0, e1 (totals t0, t1; w_t the (C+1, D) transposed particle rows): four categories of both
+    rows per pass, so that each loaded particle row feeds two products. Each row's sums are
+    the same whatever the other row holds (one row alone: pass it twice)."""
+    d = e0.shape[0]
+    h0 = h1 = 0.0
     n_cat = w_t.shape[0]
     c4 = n_cat - n_cat % 4
-    for c in range(0, c4, 4):  # four categories per pass: each loaded exp feeds four products
+    for c in range(0, c4, 4):
         w0, w1, w2, w3 = w_t[c], w_t[c + 1], w_t[c + 2], w_t[c + 3]
-        a0 = a1 = a2 = a3 = np.float32(0.0)
+        a0 = a1 = a2 = a3 = b0 = b1 = b2 = b3 = np.float32(0.0)
         for j in range(d):
-            e = tmp[j]
-            a0 += e * w0[j]
-            a1 += e * w1[j]
-            a2 += e * w2[j]
-            a3 += e * w3[j]
-        h += _neg_plogp(a0, total) + _neg_plogp(a1, total) + _neg_plogp(a2, total) + \
-            _neg_plogp(a3, total)
+            x, y = e0[j], e1[j]
+            v0, v1, v2, v3 = w0[j], w1[j], w2[j], w3[j]
+            a0 += x * v0
+            a1 += x * v1
+            a2 += x * v2
+            a3 += x * v3
+            b0 += y * v0
+            b1 += y * v1
+            b2 += y * v2
+            b3 += y * v3
+        h0 += _neg_plogp(a0, t0) + _neg_plogp(a1, t0) + _neg_plogp(a2, t0) + \
+            _neg_plogp(a3, t0)
+        h1 += _neg_plogp(b0, t1) + _neg_plogp(b1, t1) + _neg_plogp(b2, t1) + \
+            _neg_plogp(b3, t1)
     for c in range(c4, n_cat):
         wc = w_t[c]
-        acc = np.float32(0.0)
+        a0 = b0 = np.float32(0.0)
         for j in range(d):
-            acc += tmp[j] * wc[j]
-        h += _neg_plogp(acc, total)
-    return h
+            a0 += e0[j] * wc[j]
+            b0 += e1[j] * wc[j]
+        h0 += _neg_plogp(a0, t0)
+        h1 += _neg_plogp(b0, t1)
+    return h0, h1
 
 
 @njit(cache=True)
@@ -347,6 +364,31 @@ def _neg_plogp(mass, total):
     p = np.float64(mass) / np.float64(total)
     return -p * math.log(p) if p > 0.0 else 0.0
 
+
+@njit(cache=True)
+def _pair_entropies(r0, r1, w_rows, w_t, idx, vals, e0, e1, bits, post):
+    """H(c | X) of the two log-likelihood rows r0, r1: each sparse or dense (see
+    _NEGLIGIBLE_NATS); two dense rows share one pass over the particle rows (the rest:
+    scratch)."""
+    d = r0.shape[0]
+    mx0, mx1 = _row_max(r0), _row_max(r1)
+    dense0 = 4 * _n_heavy(r0, mx0 - _NEGLIGIBLE_NATS) >= d
+    dense1 = 4 * _n_heavy(r1, mx1 - _NEGLIGIBLE_NATS) >= d
+    h0 = 0.0 if dense0 else _sparse_entropy(r0, mx0, w_rows, idx, vals, e0, bits, post)
+    h1 = 0.0 if dense1 else _sparse_entropy(r1, mx1, w_rows, idx, vals, e1, bits, post)
+    if dense0 or dense1:
+        if dense0:
+            _exp_rows(r0, d, mx0, e0, bits)
+        if dense1:
+            _exp_rows(r1, d, mx1, e1, bits)
+        if not dense0:
+            e0 = e1
+        elif not dense1:
+            e1 = e0
+        g0, g1 = _dense_entropies(e0, _total(e0, d), e1, _total(e1, d), w_t)
+        h0 = g0 if dense0 else h0
+        h1 = g1 if dense1 else h1
+    return h0, h1
 
 @njit(cache=True, fastmath=True, parallel=True)
 def category_entropies(counts, logp_t, log_mult, w_rows, w_t, out):
@@ -361,12 +403,14 @@ def category_entropies(counts, logp_t, log_mult, w_rows, w_t, out):
     for blk in prange(n_blocks):
         r0 = np.empty(d, dtype=np.float32)
         r1 = np.empty(d, dtype=np.float32)
-        tmp = np.empty(d, dtype=np.float32)
+        e0 = np.empty(d, dtype=np.float32)
+        e1 = np.empty(d, dtype=np.float32)
+        vals = np.empty(d, dtype=np.float32)
         bits = np.empty(d, dtype=np.int32)
         idx = np.empty(d, dtype=np.int64)
         post = np.empty(w_t.shape[0])
         for i in range(blk * _ROW_BLOCK, min(k, (blk + 1) * _ROW_BLOCK), 2):
             i1 = min(i + 1, k - 1)
             _row_pair(counts, i, i1, logp_t, log_mult, r0, r1)
-            out[i] = _category_entropy(r0, w_rows, w_t, tmp, bits, idx, post)
-            out[i1] = _category_entropy(r1, w_rows, w_t, tmp, bits, idx, post)
+            out[i], out[i1] = _pair_entropies(r0, r1, w_rows, w_t, idx, vals, e0, e1, bits,
+                                              post)

@@ -1,6 +1,7 @@
 """Kernels of the information-gain estimator: the stream count draw equals a plain
-per-feature search on the same uniforms, the fused eq. (3) kernel (with its skipped exps)
-matches a float64 numpy evaluation (odd K, repeated particles, joint codebooks)."""
+per-feature search on the same uniforms, the fused eq. (3) kernel (with its skipped exps) and
+the category-entropy kernel (sparse and dense rows) match a float64 numpy evaluation (odd K,
+repeated particles, joint codebooks)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ import pytest
 from scipy.special import logsumexp
 
 from shared.model.ig_kernels import (
+    category_entropies,
     eq3_terms,
     log_transposed,
     mixture,
@@ -130,6 +132,72 @@ def test_eq3_kernel_matches_float64(k, d, v, n):
     ll = counts.astype(np.float64) @ np.log(p).T
     ref = ll[np.arange(k), own] - (logsumexp(ll + np.log(mult), axis=1) - math.log(k))
     assert out == pytest.approx(ref, abs=2e-5 * max(1, n / 100))  # float32 sums of n terms
+
+
+def _category_case(seed, k, d, n_cat, v, n, spread):
+    """counts of k hypothetical bags of n features, each drawn from one of d particles whose
+    category weights are Dirichlet(spread): a small spread makes particles far apart (few
+    within 25 nats of a row's best: the sparse path), a large one near-identical (dense)."""
+    rng = np.random.default_rng(seed)
+    w = rng.dirichlet(np.full(n_cat, spread), size=d)
+    phi = rng.dirichlet(np.full(v, 0.3), size=n_cat)
+    own = np.concatenate([np.arange(d), rng.integers(0, d, k - d)])
+    mult = np.bincount(own, minlength=d).astype(np.float64)
+    p = w @ phi
+    counts = np.stack([rng.multinomial(n, p[j]) for j in own]).astype(np.float32)
+    return counts, log_transposed(p), np.log(mult).astype(np.float32), w
+
+
+def _category_reference(counts, lp, log_mult, w):
+    ll = counts.astype(np.float64) @ lp.astype(np.float64) + log_mult
+    post = np.exp(ll - ll.max(axis=1, keepdims=True)) @ w
+    post /= post.sum(axis=1, keepdims=True)
+    return -(post * np.log(np.where(post > 0, post, 1.0))).sum(axis=1), ll
+
+
+def _heavy_fraction(ll):
+    return ((ll > ll.max(axis=1, keepdims=True) - 25.0).sum(axis=1) / ll.shape[1])
+
+
+@pytest.mark.parametrize("seed, k, d, spread, n", [(0, 301, 301, 0.3, 200), (1, 300, 120, 30.0, 60),
+                                                   (2, 257, 257, 3.0, 100), (3, 9, 9, 0.3, 5)])
+def test_category_entropies_match_float64(seed, k, d, spread, n):
+    counts, lp, log_mult, w = _category_case(seed, k, d, 7, 25, n, spread)
+    w32 = w.astype(np.float32)
+    out = np.empty(k)
+    category_entropies(counts, lp, log_mult, w32, np.ascontiguousarray(w32.T), out)
+    ref, ll = _category_reference(counts, lp, log_mult, w32.astype(np.float64))
+    assert out == pytest.approx(ref, abs=2e-5)
+    dense = _heavy_fraction(ll) >= 0.25
+    if spread == 0.3 and n > 5:
+        assert dense.mean() < 0.1  # the case exercises the sparse path
+    if spread == 30.0:
+        assert dense.mean() > 0.9  # ... and the dense one
+
+
+def test_a_rows_category_entropy_does_not_depend_on_the_row_beside_it():
+    """Rows go through the kernel in pairs (two dense rows share a pass): a row's value is the
+    same, bit for bit, whichever row is its partner, dense or sparse."""
+    rng = np.random.default_rng(4)
+    n_cat, v, d = 7, 25, 80
+    # half the particles near-identical (their bags: dense rows), half far apart (sparse)
+    w = np.vstack([rng.dirichlet(np.full(n_cat, 2000.0), size=d // 2),
+                   rng.dirichlet(np.full(n_cat, 0.2), size=d // 2)])
+    p = w @ rng.dirichlet(np.full(v, 0.3), size=n_cat)
+    counts = np.stack([rng.multinomial(300, p[j]) for j in range(d)]).astype(np.float32)
+    lp, log_mult = log_transposed(p), np.zeros(d, dtype=np.float32)
+    w32 = w.astype(np.float32)
+    _, ll = _category_reference(counts, lp, log_mult, w32.astype(np.float64))
+    is_dense = _heavy_fraction(ll) >= 0.25
+    assert 0.2 < is_dense.mean() < 0.8  # pairs of every kind: dense-dense, dense-sparse, ...
+    values = []
+    for order in (np.arange(d), rng.permutation(d), rng.permutation(d)):
+        out = np.empty(d)
+        category_entropies(counts[order], lp, log_mult, w32, np.ascontiguousarray(w32.T), out)
+        back = np.empty_like(out)
+        back[order] = out
+        values.append(back)
+    assert all(np.array_equal(x, values[0]) for x in values[1:])
 
 
 @pytest.mark.parametrize("v", [30, 90])  # per-edge counts and the guide table
