@@ -127,6 +127,11 @@ def test_a_fault_mid_episode_is_resumed_and_the_episode_completes(stack, model_d
             s.start("inference")
         resume = s.next_event("resume")
         ends = [s.next_event("end"), s.next_event("end")]
+        # an episode's end (episode key) can reach this client before its last decision
+        # (decision key): another subscriber, another delivery
+        wait_until(lambda: all(any(d.header.episode == e and d.action is None
+                                   for d in list(s.decisions)) for e in (1, 2)),
+                   "each episode's last decision", 30)
     finally:
         token.undeclare()
     assert resume.header.episode == 1
