@@ -121,11 +121,23 @@ class Observer:
         return [decode(p, m.Decision) for p in list(self.decisions)]
 
     def wait_episodes(self, n: int, timeout: float = 90.0) -> None:
+        """Until n episodes ended and each one ended by a decision ("" abnormal) has its last
+        decision here too: an end (episode key) can arrive before that decision (decision key:
+        another subscriber, another delivery)."""
         import time
 
         deadline = time.monotonic() + timeout
-        while len(self.ends()) < n:
-            assert time.monotonic() < deadline, f"only {len(self.ends())} of {n} episodes ended"
+
+        def complete() -> bool:
+            ends = self.ends()
+            stops = {d.header.episode for d in self.decoded() if d.action is None}
+            return len(ends) >= n and all(e.header.episode in stops for e in ends
+                                          if not e.abnormal)
+
+        while not complete():
+            assert time.monotonic() < deadline, (
+                f"{len(self.ends())} of {n} episodes ended, or a normal end's last decision "
+                "did not arrive")
             time.sleep(0.05)
 
     def close(self) -> None:
