@@ -6,7 +6,8 @@ time slice to start), and the region waits for it: two threads on two cores of w
 taken are no faster than one, and often much slower. So every call of a parallel kernel asks
 ``kernel_threads(work)``: one thread for small work (waking a thread costs more than it
 saves), else the number of cores that the other processes left free in the last ~0.1 s
-(from ``/proc/stat``: busy time of the whole machine minus this process's own), at most
+(from ``/proc/stat``: busy time of the whole machine minus this process's own; a core that
+others use less than half of counts as free), at most
 numba's thread count of the calling thread (``numba.set_num_threads``; default all cores).
 
 The policy is ``auto`` (the above, the default), ``all`` (always numba's thread count: the
@@ -27,6 +28,12 @@ from shared.model.errors import ModelError
 
 WINDOW_S = 0.1  # the free cores are re-estimated at most this often
 MIN_PARALLEL_WORK = 4e6  # below this many inner-loop operations a call runs on one thread
+# A core counts as free when others use less than half of it. Beside a process taking 30 % / 50 %
+# of one of 2 cores (busy 3 / 5 ms of every 10), IG at K = 1000 took 2.54 / 3.04 ms on 2 threads
+# against 3.69 / 3.56 ms on one (medians of 60; p90 3.75 / 3.71 against 3.93 / 3.80); at 70 %
+# still 2.64 against 3.66 (the scheduler favours the thread that slept). A core busy all the time
+# is shared half and half and stalls the region, so a busier core is left alone.
+PARTLY_FREE = 0.5
 
 _lock = threading.Lock()
 _policy: str | int = "auto"
@@ -126,7 +133,7 @@ def threads_for(work: float) -> int:
         return 1
     with _lock:
         free = _free.estimate()
-    return max(1, min(cap, int(free + 0.25)))
+    return max(1, min(cap, int(free + PARTLY_FREE)))
 
 
 @contextlib.contextmanager

@@ -87,3 +87,19 @@ def test_busy_cores_are_left_alone(monkeypatch):
         assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
     finally:
         cores.set_policy(before)
+
+
+@pytest.mark.parametrize("others, threads", [(0.0, 2), (0.3, 2), (0.45, 2), (0.6, 1), (1.0, 1),
+                                             (2.0, 1)])
+def test_a_core_others_use_less_than_half_of_counts_as_free(monkeypatch, others, threads):
+    c = Clocks()
+    monkeypatch.setattr(cores, "_free", _monitor(c, 2))
+    before_policy, before_threads = cores.set_policy("auto"), numba.get_num_threads()
+    try:
+        numba.set_num_threads(min(2, numba.config.NUMBA_NUM_THREADS))
+        c.advance(0.2, others + 0.5, 0.5)  # this process's own half core is not "others"
+        assert cores.threads_for(cores.MIN_PARALLEL_WORK * 10) == min(
+            threads, numba.get_num_threads())
+    finally:
+        numba.set_num_threads(before_threads)
+        cores.set_policy(before_policy)
