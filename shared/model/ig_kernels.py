@@ -284,6 +284,7 @@ def eq3_terms(counts, logp_t, log_mult, own, log_k, out):
 # alone (``_sparse_entropy``); otherwise over all (``_dense_entropies``).
 _NEGLIGIBLE_NATS = np.float32(25.0)
 
+
 @njit(cache=True, fastmath=_REASSOC)
 def _n_heavy(row, lim):
     n = 0
@@ -374,21 +375,20 @@ def _pair_entropies(r0, r1, w_rows, w_t, idx, vals, e0, e1, bits, post):
     mx0, mx1 = _row_max(r0), _row_max(r1)
     dense0 = 4 * _n_heavy(r0, mx0 - _NEGLIGIBLE_NATS) >= d
     dense1 = 4 * _n_heavy(r1, mx1 - _NEGLIGIBLE_NATS) >= d
+    if dense0 and dense1:
+        _exp_rows(r0, d, mx0, e0, bits)
+        _exp_rows(r1, d, mx1, e1, bits)
+        return _dense_entropies(e0, _total(e0, d), e1, _total(e1, d), w_t)
     h0 = 0.0 if dense0 else _sparse_entropy(r0, mx0, w_rows, idx, vals, e0, bits, post)
     h1 = 0.0 if dense1 else _sparse_entropy(r1, mx1, w_rows, idx, vals, e1, bits, post)
-    if dense0 or dense1:
-        if dense0:
-            _exp_rows(r0, d, mx0, e0, bits)
-        if dense1:
-            _exp_rows(r1, d, mx1, e1, bits)
-        if not dense0:
-            e0 = e1
-        elif not dense1:
-            e1 = e0
-        g0, g1 = _dense_entropies(e0, _total(e0, d), e1, _total(e1, d), w_t)
-        h0 = g0 if dense0 else h0
-        h1 = g1 if dense1 else h1
+    if dense0 or dense1:  # one dense row: passed as both (its sums ignore the other row)
+        row, mx = (r0, mx0) if dense0 else (r1, mx1)
+        _exp_rows(row, d, mx, e0, bits)
+        t = _total(e0, d)
+        h = _dense_entropies(e0, t, e0, t, w_t)[0]
+        h0, h1 = (h, h1) if dense0 else (h0, h)
     return h0, h1
+
 
 @njit(cache=True, fastmath=True, parallel=True)
 def category_entropies(counts, logp_t, log_mult, w_rows, w_t, out):

@@ -71,7 +71,7 @@ def test_grasp_soft_ball_gives_by_its_stiffness(world):
     # The vinyl ball is a 3000 N/m spring at each pad: it gives 2 F / k (10 mm at 15 N).
     give = 0.080 - ap_soft
     assert give == pytest.approx(2 * f_soft / 3000.0, rel=0.1)
-    assert give > 10 * (0.072 - ap_hard)
+    assert give > 10 * abs(0.072 - ap_hard)   # the hard ball's give, either sign of noise
     # At the approach force (the first samples after both pads touch) it has barely given.
     both = np.flatnonzero(soft["finger_force"].min(axis=1) >= 0.5)
     assert 0.080 - soft["finger_pos"][both[3]].sum() < 0.003
